@@ -1,0 +1,28 @@
+# Quick start:  make demo  (simulate I2A, reconstruct with C-ERPF, print scores, write a plot)
+#               make test  (the whole test suite)
+# Both create the virtual environment .venv and install limbkin into it on first use.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench reproduce clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/limbkin demo --out limbkin-demo
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+reproduce: $(STAMP)
+	$(VENV)/bin/limbkin reproduce --table 4
+	$(VENV)/bin/limbkin reproduce --table 5
+
+clean:
+	rm -rf $(VENV) limbkin-demo .pytest_cache

@@ -1,0 +1,305 @@
+"""The ``limbkin`` command line.
+
+Commands: simulate, estimate, evaluate, reproduce, plot, diagram, demo.  Every user mistake
+is reported as one line ``limbkin: error: ...`` with exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+CONVENTIONS = """\
+conventions:
+  state      phi1, omega1, alpha1, phi2, omega2, alpha2 (rad, rad/s, rad/s^2)
+  phi1       upper-arm angle from the downward vertical: hanging = 0, forward flexion > 0
+  phi2       elbow angle relative to the upper arm: straight = 0
+  angles     wrapped to ]-pi, pi]
+  sensors    x along the segment, away from its proximal joint; y = x turned +90 deg in
+             the motion plane; accelerometers read specific force (at rest, hanging:
+             x = -g, y = 0) in m/s^2; gyroscopes read rad/s
+  layouts    presets D2A, DA, IAG, I2A (paper Table 2, geometry of Table 3) or a .toml file
+"""
+
+METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap (default c-erpf: the paper's constrained "
+               "extended regularised particle filter)")
+
+
+def _fmt(description):
+    return dict(description=description, epilog=CONVENTIONS,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _positive_int(s):
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
+    return v
+
+
+def _positive_float(s):
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="limbkin", **_fmt(
+        "Angular kinematics of a two-segment limb (upper arm + forearm) from accelerometers "
+        "worn on the forearm (Villeneuve et al., IEEE Access 2017, and beyond)."))
+    from .. import __version__
+
+    p.add_argument("--version", action="version", version=f"limbkin {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    s = sub.add_parser("simulate", help="simulate a recording (paper §IV-A protocol)", **_fmt(
+        "Simulate sagittal arm motion (forearm only, straight arm, reaching; slow, intermediate, "
+        "very fast) and the readings of a layout's sensors with Gaussian noise (Table 3)."))
+    s.add_argument("--layout", default="I2A", help="preset (D2A, DA, IAG, I2A) or layout .toml (default I2A)")
+    s.add_argument("--seed", type=int, default=1, help="random seed for motion and noise (default 1)")
+    s.add_argument("--duration", type=_positive_float, default=50.0, help="seconds (default 50)")
+    s.add_argument("--rate", type=_positive_float, default=50.0, help="samples per second, Hz (default 50)")
+    s.add_argument("-o", "--output", required=True, help="recording CSV to write (time, sensor columns)")
+    s.add_argument("--truth", help="truth CSV to write (time, phi1 ... alpha2)")
+
+    e = sub.add_parser("estimate", help="reconstruct the kinematics from a recording", **_fmt(
+        "Estimate angle, angular velocity and acceleration of both segments, with standard "
+        "deviations, sample by sample."))
+    e.add_argument("recording", help="recording CSV: time (s), then NAME_x, NAME_y (m/s^2) per "
+                   "accelerometer and NAME (rad/s) per gyroscope")
+    e.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
+    e.add_argument("--method", default="c-erpf", help=METHOD_HELP)
+    e.add_argument("--particles", type=_positive_int, default=3000, help="particle count (default 3000)")
+    e.add_argument("--seed", type=int, default=0, help="random seed of the filter (default 0)")
+    e.add_argument("--ess-threshold", type=float, default=0.5,
+                   help="resample when ESS < this fraction of the particles (default 0.5)")
+    e.add_argument("--resampling", default="systematic",
+                   help="systematic | multinomial | stratified | residual (default systematic)")
+    e.add_argument("--backend", default="numba", help="numba (compiled, default) | numpy (reference)")
+    e.add_argument("--init-from", help="truth CSV whose first row is the initial state x0; "
+                   "without it the prior uses no ground truth (at rest, posture from the first sample)")
+    e.add_argument("-o", "--output", required=True, help="estimate CSV to write")
+
+    v = sub.add_parser("evaluate", help="score an estimate against the truth", **_fmt(
+        "Per component: score = mean |error| / range of the truth (the paper's measure), RMSE, "
+        "and the fraction of samples whose truth lies within ±1σ and ±2σ."))
+    v.add_argument("estimate", help="estimate CSV")
+    v.add_argument("truth", help="truth CSV with the same time stamps")
+    v.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    r = sub.add_parser("reproduce", help="reproduce the paper's Table 4 or 5", **_fmt(
+        "Run the simulation study of §IV-C and print the table with the published numbers."))
+    r.add_argument("--table", type=int, choices=(4, 5), required=True)
+    r.add_argument("--runs", type=_positive_int, default=10, help="simulated recordings (default 10)")
+    r.add_argument("--particles", type=_positive_int, default=3000, help="default 3000")
+    r.add_argument("--seed", type=int, default=0, help="first run's seed (default 0)")
+    r.add_argument("--duration", type=_positive_float, default=50.0, help="seconds per run (default 50)")
+    r.add_argument("--workers", type=_positive_int, help="parallel runs (default: all cores)")
+    r.add_argument("--json", help="also write the full results to this JSON file")
+
+    pl = sub.add_parser("plot", help="plot an estimate with ±σ bands", **_fmt(
+        "Angles, velocities and accelerations of both segments with ±1σ and ±2σ bands, the "
+        "truth overlaid when given."))
+    pl.add_argument("estimate", help="estimate CSV")
+    pl.add_argument("--truth", help="truth CSV")
+    pl.add_argument("-o", "--output", required=True, help="image to write (.png, .svg, .pdf)")
+
+    d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
+        "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
+    d.add_argument("-o", "--output", required=True, help="image to write (.png, .svg)")
+
+    dm = sub.add_parser("demo", help="the quick start: simulate I2A, reconstruct with C-ERPF, score, plot",
+                        **_fmt("Simulate an I2A recording, reconstruct it with C-ERPF, print the "
+                               "scores and write the files and plot into a folder."))
+    dm.add_argument("--out", default="limbkin-demo", help="folder to write into (default limbkin-demo)")
+    dm.add_argument("--seed", type=int, default=1)
+    dm.add_argument("--particles", type=_positive_int, default=3000)
+    return p
+
+
+# ---- commands ---------------------------------------------------------------------------
+def _progress(total, desc):
+    if not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return lambda it: tqdm(it, total=total, desc=desc, unit="sample", leave=False, file=sys.stderr)
+
+
+def cmd_simulate(a):
+    from ..io import write_recording, write_truth
+    from ..model import LimbModel
+    from ..simulate import simulate
+
+    model = LimbModel.load(a.layout)
+    rec = simulate(model, a.duration, a.rate, a.seed)
+    write_recording(a.output, rec.time, rec.Z, rec.channels)
+    if a.truth:
+        write_truth(a.truth, rec.time, rec.truth)
+    print(f"wrote {a.output} ({len(rec.time)} samples, {', '.join(rec.channels)})"
+          + (f" and {a.truth}" if a.truth else ""))
+
+
+def run_estimate(recording, layout, method, particles, seed, out, init_from=None, **opts):
+    from ..estimators import PARTICLE_METHODS, filter, make_filter
+    from ..io import read_initial_state, read_recording, write_estimate
+    from ..model import LimbModel
+
+    model = LimbModel.load(layout)
+    t, Z = read_recording(recording, model.channels)
+    x0 = read_initial_state(init_from) if init_from else None
+    if method.lower() not in PARTICLE_METHODS:
+        opts = {}
+    flt = make_filter(method, model, n_particles=particles, seed=seed, x0=x0, **opts)
+    res = filter(flt, t, Z, progress=_progress(len(t), method))
+    write_estimate(out, res)
+    return res
+
+
+def cmd_estimate(a):
+    res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
+                       ess_threshold=a.ess_threshold, resampling_scheme=a.resampling, backend=a.backend)
+    extra = ""
+    if res.is_particle:
+        extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
+                 f"{res.resampled.mean():.0%} of samples")
+        if res.collapsed.any():
+            extra += f"; {res.collapsed.sum()} samples collapsed (flagged)"
+    if res.n_missing.any():
+        extra += f"; {int((res.n_missing > 0).sum())} samples with missing channels (flagged)"
+    print(f"wrote {a.output} ({len(res.time)} samples, {res.method}{extra}; "
+          f"log-likelihood {res.loglik:.1f})")
+
+
+def _aligned(est_path, truth_path):
+    import numpy as np
+
+    from ..errors import InputError
+    from ..io import read_states
+
+    te, Xe, sd = read_states(est_path, with_sd=True)
+    tt, Xt, _ = read_states(truth_path)
+    idx = np.searchsorted(tt, te)
+    idx = np.clip(idx, 0, len(tt) - 1)
+    lo = np.clip(idx - 1, 0, len(tt) - 1)
+    near = np.where(np.abs(tt[lo] - te) < np.abs(tt[idx] - te), lo, idx)
+    bad = np.abs(tt[near] - te) > 1e-6 * max(1.0, float(np.abs(te).max()))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{est_path}: row {i + 2}: time {te[i]} has no matching time in {truth_path}")
+    return te, Xe, sd, Xt[near]
+
+
+def cmd_evaluate(a):
+    from ..metrics import evaluate, format_table
+
+    _, Xe, sd, Xt = _aligned(a.estimate, a.truth)
+    scores = evaluate(Xe, Xt, sd)
+    print(json.dumps(scores, indent=2) if a.json else format_table(scores))
+
+
+def cmd_reproduce(a):
+    from ..experiments import format_reproduction, reproduce
+
+    prog = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        prog = lambda futs: tqdm(futs, desc=f"table {a.table}", unit="run", file=sys.stderr, leave=False)  # noqa: E731
+    res = reproduce(a.table, runs=a.runs, particles=a.particles, seed=a.seed, duration=a.duration,
+                    workers=a.workers, progress=prog)
+    print(format_reproduction(a.table, res, a.runs, a.particles))
+    if a.json:
+        def conv(o):
+            return o.tolist() if hasattr(o, "tolist") else o
+        Path(a.json).write_text(json.dumps({k: {"mean": {m: conv(v) for m, v in r["mean"].items()},
+                                                "sd": {m: conv(v) for m, v in r["sd"].items()},
+                                                "runs": r["runs"]} for k, r in res.items()}, indent=1))
+
+
+def cmd_plot(a):
+    from ..io import read_states
+    from ..plotting import plot_estimate
+
+    te, Xe, sd, title, Xt = *read_states(a.estimate, with_sd=True), Path(a.estimate).name, None
+    if a.truth:
+        from ..metrics import evaluate
+
+        _, _, _, Xt = _aligned(a.estimate, a.truth)
+        s = evaluate(Xe, Xt, sd)["score"]
+        title += "   score φ1 {phi1:.3f}  φ2 {phi2:.3f}  ω1 {omega1:.3f}  ω2 {omega2:.3f}".format(**s)
+    plot_estimate(a.output, te, Xe, sd, Xt, title=title)
+    print(f"wrote {a.output}")
+
+
+def cmd_diagram(a):
+    from ..plotting import plot_geometry
+
+    plot_geometry(a.output)
+    print(f"wrote {a.output}")
+
+
+def cmd_demo(a):
+    import time
+
+    from ..io import write_recording, write_truth
+    from ..metrics import evaluate, format_table
+    from ..model import LimbModel
+    from ..plotting import plot_estimate
+    from ..simulate import simulate
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = LimbModel.preset("I2A")
+    rec = simulate(model, 50.0, 50.0, a.seed)
+    write_recording(out / "recording.csv", rec.time, rec.Z, rec.channels)
+    write_truth(out / "truth.csv", rec.time, rec.truth)
+    print(f"simulated {out / 'recording.csv'}: I2A (two forearm accelerometers), 50 s at 50 Hz, seed {a.seed}")
+    t0 = time.perf_counter()
+    res = run_estimate(out / "recording.csv", "I2A", "c-erpf", a.particles, 0, out / "estimate.csv")
+    dt = time.perf_counter() - t0
+    print(f"reconstructed with C-ERPF, {a.particles} particles, in {dt:.1f} s "
+          f"({len(rec.time) / 50.0 / dt:.1f}x real time, no ground truth used) -> {out / 'estimate.csv'}")
+    scores = evaluate(res.mean, rec.truth, res.sd)
+    print(format_table(scores))
+    plot_estimate(out / "estimate.png", res.time, res.mean, res.sd, rec.truth,
+                  title="C-ERPF on simulated I2A data (seed {})".format(a.seed))
+    print(f"plot: {out / 'estimate.png'}")
+
+
+COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
+            "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo}
+
+
+def main(argv=None) -> int:
+    from ..errors import InputError
+
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    try:
+        COMMANDS[a.command](a)
+    except InputError as e:
+        print(f"limbkin: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # unreadable / unwritable paths named by the user
+        print(f"limbkin: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("limbkin: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

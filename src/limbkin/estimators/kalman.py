@@ -1,0 +1,109 @@
+"""Extended Kalman filter (EKF) and constrained EKF (C-EKF), paper §III-B and §IV-B.
+
+Predict (eq. 8 linear, so exact):   x- = F x,  P- = F P F^T + Q.
+C-EKF additionally projects the predicted state into C ("prior estimate projection",
+Simon 2010, ref. [40] of the paper): x- <- clip(x-, b, c).
+
+Update with the Jacobian H of h at x- (analytic, eqs. 3-5, 11), only over the observed
+channels (NaN = missing)::
+
+    S = H P- H^T + R,   K = P- H^T S^-1,   x = x- + K (z - h(x-)),
+    P = (I - K H) P- (I - K H)^T + K R K^T     (Joseph form, then symmetrised)
+
+Angles are wrapped to ]-pi, pi] after each step.  ``loglik`` is log N(z; h(x-), S).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from ..model import kinematics as kin
+from ..model.limb import LimbModel
+from .base import OnlineFilter
+from .init import N_KALMAN_INIT, initial_particles, weighted_moments
+from .results import Estimate
+
+LOG2PI = np.log(2.0 * np.pi)
+
+
+def kalman_update(x, P, z, h, H, R_diag):
+    """One measurement update (Joseph form) over the finite entries of ``z``.
+
+    Returns (x, P, loglik). Works for any (linear or linearised) model: ``h`` is the
+    predicted measurement and ``H`` its Jacobian at the prior mean.
+    """
+    mask = np.isfinite(z)
+    if not mask.any():
+        return x, P, 0.0
+    Hm, Rm = H[mask], np.diag(R_diag[mask])
+    y = z[mask] - h[mask]
+    S = Hm @ P @ Hm.T + Rm
+    S = 0.5 * (S + S.T)
+    cf = cho_factor(S, lower=True)
+    K = cho_solve(cf, Hm @ P).T  # P H^T S^-1  (P, S symmetric)
+    x = x + K @ y
+    IKH = np.eye(len(x)) - K @ Hm
+    P = IKH @ P @ IKH.T + K @ Rm @ K.T
+    P = 0.5 * (P + P.T)
+    logdet = 2.0 * np.sum(np.log(np.diag(cf[0])))
+    ll = -0.5 * (y @ cho_solve(cf, y) + logdet + mask.sum() * LOG2PI)
+    return x, P, float(ll)
+
+
+class EKF(OnlineFilter):
+    """Extended Kalman filter on the model of §II; ``constrained=True`` gives the C-EKF."""
+
+    method = "ekf"
+
+    def __init__(self, model: LimbModel, x0=None, constrained: bool = False, seed: int = 0):
+        super().__init__(model, x0)
+        self.constrained = constrained
+        self.seed = seed
+        self.x = None
+        self.P = None
+        if constrained:
+            self.method = "c-ekf"
+
+    def _estimate(self, time, ll, z):
+        return Estimate(time, self.x.copy(), self.P.copy(), loglik=ll,
+                        n_missing=int(np.sum(~np.isfinite(z))))
+
+    def _initialise(self, z, time):
+        m = self.model
+        if self.x0 is not None:
+            self.x, self.P = self.x0.copy(), m.Q.copy()
+            if self.constrained:
+                self.x = m.project(self.x)
+            self._update(z)
+            return self._estimate(time, self._ll, z)
+        rng = np.random.default_rng(self.seed)
+        X, logw, _ = initial_particles(m, z, N_KALMAN_INIT, rng, None, self.constrained)
+        self.x, self.P = weighted_moments(X, logw)
+        return self._estimate(time, 0.0, z)
+
+    def _update(self, z):
+        m = self.model
+        self.x, self.P, self._ll = kalman_update(self.x, self.P, z, m.h(self.x)[0],
+                                                 m.jacobian(self.x)[0], m.R_diag)
+        self.x = kin.wrap_state(self.x)
+
+    def predict(self, dt):
+        F = self.model.F(dt)
+        self.x = kin.wrap_state(F @ self.x)
+        self.P = F @ self.P @ F.T + self.model.Q
+        if self.constrained:
+            self.x = self.model.project(self.x)
+
+    def _advance(self, z, dt, time):
+        self.predict(dt)
+        self._update(z)
+        return self._estimate(time, self._ll, z)
+
+
+class CEKF(EKF):
+    """Constrained EKF: EKF with the predicted state projected into C (§IV-B)."""
+
+    method = "c-ekf"
+
+    def __init__(self, model: LimbModel, x0=None, seed: int = 0):
+        super().__init__(model, x0, constrained=True, seed=seed)

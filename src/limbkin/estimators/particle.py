@@ -1,0 +1,223 @@
+"""Particle filters: C-ERPF and ERPF (paper §III-C, Table 1) and the bootstrap filter.
+
+One class, :class:`ParticleFilter`, with pluggable parts:
+
+* ``proposal="ekf"``: the importance density of eqs. (18)-(19), one EKF linearisation at
+  F x_{t-1} per particle (ERPF / C-ERPF); ``proposal="transition"``: the transition (9)
+  itself, so the weight is the likelihood (bootstrap, Gordon et al. 1993).
+* ``constrained``: the box C of eq. (9) is used (C-ERPF: proposal mean projected into C and
+  the indicator in the weights; bootstrap: the indicator) or ignored (ERPF).
+* ``resampling``: a scheme from :mod:`limbkin.estimators.resampling`, run when
+  ESS = 1 / sum w^2 falls below ``ess_threshold * N``.
+* ``regularise``: post-regularisation after resampling (Musso, Oudjane & Le Gland 2001):
+  each resampled particle gets Gaussian-kernel jitter ``h * D eps`` where ``D D^T`` is the
+  weighted covariance (eq. 17) before resampling (Cholesky with a jitter of 1e-12 times its
+  mean variance on the diagonal) and ``h = bandwidth_scale * (4 / (N (d + 2)))^(1 / (d + 4))``
+  with d = 6, the optimal bandwidth for a Gaussian kernel and Gaussian target
+  (h = 0.42 at N = 3000).  In constrained filters a jittered particle that leaves C keeps
+  its un-jittered value.
+* ``backend``: ``"numba"`` (compiled kernels, default) or ``"numpy"`` (the vectorised
+  reference).  Both consume identical random draws and agree to round-off.
+
+Per step (Table 1): draw, propagate and weight (eq. 16, with 1_C), normalise, resample if
+the ESS is low, then report the mean (eq. 15) and covariance (eq. 17) of the particle
+cloud after that step, ESS, whether it resampled, and log p(z_t | z_{0:t-1}) estimated as
+log sum_i w_{t-1}^i * incremental weight_i.
+
+Randomness: one ``numpy.random.Generator(SFC64(seed))`` per filter, consumed in a fixed
+order (initial draws; then per step N x 6 normals for the proposal, and on resampling the
+scheme's uniforms and N x 6 normals for the kernel).  Same seed, same output.
+
+If every weight vanishes (no particle is compatible with the observation and C), the
+filter keeps its propagated particles (projected into C when constrained) with uniform
+weights, flags the sample ``collapsed`` and reports an infinite negative log-likelihood
+increment for it.
+"""
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.limb import LimbModel
+from . import reference as ref
+from . import resampling
+from .base import OnlineFilter
+from .init import initial_particles, weighted_moments
+from .results import Estimate
+
+LOG2PI = math.log(2.0 * math.pi)
+BACKENDS = ("numba", "numpy")
+
+
+def optimal_bandwidth(n: int, d: int = 6) -> float:
+    """Musso et al.'s optimal Gaussian-kernel bandwidth (4 / (N (d + 2)))^(1 / (d + 4))."""
+    return (4.0 / (n * (d + 2.0))) ** (1.0 / (d + 4.0))
+
+
+def _kernel_factor(cov):
+    """Lower Cholesky factor of ``cov`` with a documented jitter; diagonal fallback."""
+    jitter = 1e-12 * max(float(np.trace(cov)) / cov.shape[0], 1e-300)
+    try:
+        return np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
+    except np.linalg.LinAlgError:
+        return np.diag(np.sqrt(np.clip(np.diag(cov), 0.0, None)))
+
+
+class ParticleFilter(OnlineFilter):
+    """Sequential importance resampling filter on a :class:`LimbModel` (see module doc)."""
+
+    def __init__(self, model: LimbModel, n_particles: int = 3000, *, proposal: str = "ekf",
+                 constrained: bool = True, regularise: bool = True, ess_threshold: float = 0.5,
+                 resampling_scheme: str = "systematic", bandwidth_scale: float = 1.0,
+                 seed: int = 0, x0=None, backend: str = "numba", threads: int = 1,
+                 method: str | None = None):
+        super().__init__(model, x0)
+        if int(n_particles) < 2:
+            raise InputError(f"particles: expected at least 2, got {n_particles}")
+        if proposal not in ("ekf", "transition"):
+            raise InputError(f"proposal: expected 'ekf' or 'transition', got {proposal!r}")
+        if not 0.0 <= ess_threshold <= 1.0:
+            raise InputError(f"ess threshold: expected a fraction in [0, 1], got {ess_threshold}")
+        if backend not in BACKENDS:
+            raise InputError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        self.N = int(n_particles)
+        self.proposal = proposal
+        self.constrained = constrained
+        self.regularise = regularise
+        self.ess_threshold = ess_threshold
+        self.resample_fn = resampling.get(resampling_scheme)
+        self.resampling_scheme = resampling_scheme
+        self.bandwidth = bandwidth_scale * optimal_bandwidth(self.N)
+        self.seed = seed
+        self.backend = backend
+        self.threads = max(1, int(threads))
+        self.method = method or {("ekf", True): "c-erpf", ("ekf", False): "erpf",
+                                 ("transition", True): "bootstrap",
+                                 ("transition", False): "bootstrap-unconstrained"}[(proposal, constrained)]
+        self.rng = np.random.Generator(np.random.SFC64(seed))
+        self.X = None
+        self.logw = None
+        self._Xbuf = np.empty((self.N, 6))
+        self._lwbuf = np.empty(self.N)
+        if backend == "numba":
+            from . import kernels  # compiled lazily (cached on disk)
+
+            self._k = kernels
+            self._kind, self._seg, self._dist = model.sensor_table()
+        self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and backend == "numba") else None
+
+    @property
+    def n_particles(self) -> int:
+        return self.N
+
+    @property
+    def particles(self):
+        """Current particles (N, 6) and normalised log-weights (N,) (copies)."""
+        return self.X.copy(), self.logw.copy()
+
+    # ---- steps ---------------------------------------------------------------------
+    def _initialise(self, z, time):
+        self.X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
+                                                  self.constrained)
+        ess = 1.0 / float(np.sum(np.exp(2.0 * self.logw)))
+        return self._finish(time, z, ess, ll, False)
+
+    def _advance(self, z, dt, time):
+        m = self.model
+        mask = np.isfinite(z)
+        zz = np.where(mask, z, 0.0)
+        R = m.R_diag
+        rinv = np.where(mask, 1.0 / R, 0.0)
+        lognorm = -0.5 * float(np.sum(np.log(R[mask]) + LOG2PI))
+        if self.proposal == "ekf":
+            lognorm -= 0.5 * float(np.sum(np.log(m.Q_diag) + LOG2PI))
+        eps = self.rng.standard_normal((self.N, 6))
+        moments = None
+        if self.backend == "numpy":
+            fn = ref.propagate_ekf if self.proposal == "ekf" else ref.propagate_bootstrap
+            Xn, lw = fn(m, self.X, self.logw, zz, rinv, lognorm, dt, self.constrained, eps)
+            lw, lse, ess = ref.normalise_moments(lw)
+        else:
+            Xn, lw = self._Xbuf, self._lwbuf
+            self._propagate_numba(zz, rinv, lognorm, dt, eps, Xn, lw)
+            moments = (np.empty(6), np.empty((6, 6)))
+            lse, ess = self._k.normalise_moments(lw, Xn, *moments)
+            self._Xbuf, self._lwbuf = self.X, self.logw  # recycle the old cloud's memory
+        if lse == -np.inf:  # every weight vanished
+            Xn = m.project(Xn) if self.constrained else Xn.copy()
+            lw = np.full(self.N, -math.log(self.N))
+            ess, moments = float(self.N), None
+        self.X, self.logw = Xn, lw
+        return self._finish(time, z, ess, lse, lse == -np.inf, moments)
+
+    def _propagate_numba(self, zz, rinv, lognorm, dt, eps, Xout, lwout):
+        m = self.model
+        fn = self._k.propagate_ekf if self.proposal == "ekf" else self._k.propagate_bootstrap
+        args = (self.X, self.logw, zz, rinv, lognorm, dt, m.Q_diag, m.lower_bound, m.upper_bound,
+                self.constrained, self._kind, self._seg, self._dist, m.upper_length, m.gravity,
+                eps, Xout, lwout)
+        if self._pool is None:
+            fn(*args, 0, self.N)
+        else:
+            edges = np.linspace(0, self.N, self.threads + 1).astype(int)
+            futs = [self._pool.submit(fn, *args, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+            for f in futs:
+                f.result()
+
+    def _finish(self, time, z, ess, ll, collapsed, moments=None) -> Estimate:
+        """Resample if needed (step 4 of Table 1), then estimate (steps 5-6).
+
+        ``moments``: the weighted mean and covariance of the current cloud, if known.
+        """
+        resampled = ess < self.ess_threshold * self.N
+        if resampled or moments is None:
+            moments = self._moments()
+        if resampled:
+            mean, cov = moments
+            w = np.exp(self.logw)
+            idx = self.resample_fn(w / w.sum(), self.rng)
+            if self.regularise:
+                D = _kernel_factor(cov)
+                eps = self.rng.standard_normal((self.N, 6))
+                lo, hi = self.model.lower_bound, self.model.upper_bound
+                if self.backend == "numpy":
+                    X = ref.regularise(self.X, idx, D, self.bandwidth, eps, lo, hi, self.constrained)
+                else:
+                    X = np.empty_like(self.X)
+                    self._k.regularise(self.X, idx, D, self.bandwidth, eps, lo, hi, self.constrained, X)
+            else:
+                X = self.X[idx]
+            self.X = X
+            self.logw = np.full(self.N, -math.log(self.N))
+            moments = self._moments()
+        mean, cov = moments
+        return Estimate(time, mean, cov, ess=float(ess), resampled=bool(resampled),
+                        loglik=float(ll), n_missing=int(np.sum(~np.isfinite(z))),
+                        collapsed=bool(collapsed))
+
+    def _moments(self):
+        if self.backend == "numpy":
+            return weighted_moments(self.X, self.logw)
+        mean, cov = np.empty(6), np.empty((6, 6))
+        lw = self.logw.copy()
+        self._k.normalise_moments(lw, self.X, mean, cov)
+        return mean, cov
+
+
+def CERPF(model, n_particles=3000, **kw):
+    """C-ERPF (Table 1 with the projection of §III-C5): the paper's proposed method."""
+    return ParticleFilter(model, n_particles, proposal="ekf", constrained=True, **kw)
+
+
+def ERPF(model, n_particles=3000, **kw):
+    """ERPF: as C-ERPF without constraints (bounds at +-infinity, §IV-B)."""
+    return ParticleFilter(model, n_particles, proposal="ekf", constrained=False, **kw)
+
+
+def Bootstrap(model, n_particles=3000, **kw):
+    """Bootstrap SIR filter: transition (9) as proposal, indicator of C, no regularisation."""
+    kw.setdefault("regularise", False)
+    return ParticleFilter(model, n_particles, proposal="transition", constrained=True, **kw)

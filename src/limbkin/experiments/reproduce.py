@@ -1,0 +1,100 @@
+"""The paper's simulation study: Table 4 (C-ERPF over the four configurations) and Table 5
+(four methods on I2A), our numbers beside the published ones.
+
+Protocol (§IV-C): for each run r = 0 .. runs-1, one simulated protocol recording with motion
+seed ``seed + r`` (50 s at 50 Hz, sensors of Table 3), seen through every configuration;
+each estimator starts from the prior N(x_0, Q) around the true initial state, particle
+filters with their own seed ``seed + r``; scores are the normalised errors of
+:mod:`limbkin.metrics`, averaged over runs (the spread over runs is reported too), plus
+the +-1 sigma / +-2 sigma coverage.  Runs execute on a thread pool (the compiled kernels
+release the GIL); results do not depend on the number of workers.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ..estimators import filter, make_filter
+from ..metrics import evaluate
+from ..model import LimbModel
+from ..model.kinematics import STATE_NAMES
+from ..simulate import simulate
+
+PUBLISHED = {
+    4: {  # C-ERPF, four configurations
+        "D2A": (0.0087, 0.0084, 0.0171, 0.0095, 0.0190, 0.0405),
+        "DA": (0.0173, 0.0067, 0.0171, 0.0233, 0.0410, 0.0808),
+        "IAG": (0.1530, 0.1308, 0.1059, 0.1573, 0.1309, 0.1384),
+        "I2A": (0.1495, 0.1488, 0.1317, 0.1499, 0.1508, 0.1285),
+    },
+    5: {  # I2A, four methods
+        "ekf": (0.4459, 0.2170, 0.4380, 0.4356, 0.2095, 0.4477),
+        "c-ekf": (1.0573, 1.3047, 0.6012, 0.1861, 1.3818, 0.6189),
+        "erpf": (0.3085, 0.3022, 0.4031, 0.3088, 0.3485, 0.4077),
+        "c-erpf": (0.1495, 0.1488, 0.1317, 0.1499, 0.1508, 0.1285),
+    },
+}
+
+
+def table_rows(table: int, methods=None):
+    """(row label, layout, method) of a table."""
+    if table == 4:
+        return [(cfg, cfg, "c-erpf") for cfg in PUBLISHED[4]]
+    if table == 5:
+        return [(m, "I2A", m) for m in (methods or PUBLISHED[5])]
+    raise ValueError(f"table must be 4 or 5, got {table}")
+
+
+def _one(layout, method, run_seed, duration, rate, particles, backend):
+    model = LimbModel.preset(layout)
+    rec = simulate(model, duration, rate, seed=run_seed)
+    flt = make_filter(method, model, n_particles=particles, seed=run_seed, x0=rec.truth[0],
+                      **({"backend": backend} if method in ("erpf", "c-erpf", "bootstrap") else {}))
+    res = filter(flt, rec.time, rec.Z)
+    return evaluate(res.mean, rec.truth, res.sd)
+
+
+def reproduce(table: int, runs: int = 10, particles: int = 3000, seed: int = 0,
+              duration: float = 50.0, rate: float = 50.0, workers: int | None = None,
+              backend: str = "numba", methods=None, progress=None) -> dict:
+    """Run the study; returns ``{label: {"mean": {metric: (6,)}, "sd": ..., "runs": [...]}}``."""
+    rows = table_rows(table, methods)
+    jobs = [(label, layout, method, seed + r) for label, layout, method in rows for r in range(runs)]
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    with ThreadPoolExecutor(workers) as pool:
+        futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend)
+                for _, layout, method, s in jobs]
+        it = futs if progress is None else progress(futs)
+        scores = [f.result() for f in it]
+    out = {}
+    for label, _, _ in rows:
+        runs_ = [s for (lab, *_), s in zip(jobs, scores) if lab == label]
+        agg = {}
+        for metric in ("score", "rmse", "cover1", "cover2"):
+            arr = np.array([[r[metric][c] for c in STATE_NAMES] for r in runs_])
+            agg[metric] = (arr.mean(axis=0), arr.std(axis=0, ddof=1) if len(arr) > 1 else np.zeros(6))
+        out[label] = {"mean": {k: v[0] for k, v in agg.items()},
+                      "sd": {k: v[1] for k, v in agg.items()}, "runs": runs_}
+    return out
+
+
+def format_reproduction(table: int, result: dict, runs: int, particles: int) -> str:
+    """The paper's table layout: per row, published, ours (mean +- sd over runs), coverage."""
+    what = ("Table 4: C-ERPF, normalised error per configuration" if table == 4
+            else "Table 5: I2A, normalised error per method")
+    lines = [f"{what} ({runs} runs, {particles} particles)",
+             f"{'row':<8}{'source':<10}" + "".join(f"{c:>16}" for c in STATE_NAMES)]
+    for label, r in result.items():
+        pub = PUBLISHED[table].get(label)
+        if pub is not None:
+            lines.append(f"{label:<8}{'paper':<10}" + "".join(f"{v:>16.4f}" for v in pub))
+        m, s = r["mean"]["score"], r["sd"]["score"]
+        lines.append(f"{'':<8}{'limbkin':<10}" + "".join(f"{a:>9.4f} ±{b:<6.4f}" for a, b in zip(m, s)))
+        c1, c2 = r["mean"]["cover1"], r["mean"]["cover2"]
+        lines.append(f"{'':<8}{'cover 1σ':<10}" + "".join(f"{a:>16.2f}" for a in c1))
+        lines.append(f"{'':<8}{'cover 2σ':<10}" + "".join(f"{a:>16.2f}" for a in c2))
+    lines.append("score: mean |error| / range of the truth (paper's measure); ± is the sd over "
+                 "runs; cover: fraction of samples with the truth inside ±1σ / ±2σ (ideal 0.68 / 0.95)")
+    return "\n".join(lines)

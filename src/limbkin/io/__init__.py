@@ -1,0 +1,6 @@
+"""Data readers and writers (the public file formats of the README)."""
+from .csvfiles import (SD_NAMES, estimate_frame, read_initial_state, read_recording, read_states,
+                       write_estimate, write_recording, write_truth)
+
+__all__ = ["read_recording", "read_states", "read_initial_state", "write_recording", "write_truth",
+           "write_estimate", "estimate_frame", "SD_NAMES"]

@@ -1,0 +1,329 @@
+"""The one model object every estimator consumes: geometry, sensors, transition, bounds.
+
+:class:`LimbModel` gathers
+
+* the sensor layout (paper Table 2, geometry and noise of Table 3),
+* the observation function ``h`` and its analytic Jacobian (eqs. 3-5, 10-12),
+* the constant-acceleration transition ``F(dt)`` and its covariance ``Q`` (eqs. 6-8),
+* the hard bounds ``b``, ``c`` of the configuration space C (eq. 9).
+
+Defaults are the values of §IV-C: ``Q = diag(1e-4, 1e-2, 25)`` per link (per step) and
+``b = [-pi/6, -10, -40, 0, -10, -100]``, ``c = [pi, 10, 70, pi, 10, 100]``.
+
+Observation vector layout: sensors in layout order; an accelerometer contributes two
+channels ``NAME_x``, ``NAME_y`` (m/s^2), a gyroscope one channel ``NAME`` (rad/s).  The noise
+covariance ``R`` is diagonal (the paper's independence assumption, §II-D).
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import kinematics as kin
+
+DEFAULT_Q_LINK = (1e-4, 1e-2, 25.0)
+DEFAULT_LOWER = (-math.pi / 6, -10.0, -40.0, 0.0, -10.0, -100.0)
+DEFAULT_UPPER = (math.pi, 10.0, 70.0, math.pi, 10.0, 100.0)
+
+ACC_NOISE = 0.0036  # (m/s^2)^2 per axis, Table 3
+GYR_NOISE = 2.2e-5  # (rad/s)^2, Table 3
+
+SEGMENTS = {"upper": 1, "forearm": 2}
+KINDS = ("accelerometer", "gyroscope")
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """One planar sensor.
+
+    ``segment`` is ``"upper"`` (segment 1) or ``"forearm"`` (segment 2); ``distance`` is the
+    distance in metres from that segment's proximal joint (accelerometers only); ``noise_var``
+    the noise variance per axis ((m/s^2)^2 or (rad/s)^2).
+    """
+
+    name: str
+    kind: str
+    segment: str
+    distance: float = 0.0
+    noise_var: float = ACC_NOISE
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return (f"{self.name}_x", f"{self.name}_y") if self.kind == "accelerometer" else (self.name,)
+
+
+def _acc(name, segment, distance):
+    return Sensor(name, "accelerometer", segment, distance, ACC_NOISE)
+
+
+#: Table 2 configurations with Table 3 geometry (L = 0.30 m).
+PRESETS: dict[str, tuple[Sensor, ...]] = {
+    "D2A": (_acc("acc11", "upper", 0.10), _acc("acc12", "upper", 0.25),
+            _acc("acc21", "forearm", 0.10), _acc("acc22", "forearm", 0.25)),
+    "DA": (_acc("acc12", "upper", 0.25), _acc("acc22", "forearm", 0.25)),
+    "IAG": (_acc("acc22", "forearm", 0.25), Sensor("gyr2", "gyroscope", "forearm", 0.0, GYR_NOISE)),
+    "I2A": (_acc("acc21", "forearm", 0.10), _acc("acc22", "forearm", 0.25)),
+}
+DEFAULT_UPPER_LENGTH = 0.30
+
+
+@dataclass(frozen=True)
+class LimbModel:
+    """Model of §II: 2-link chain, sensors, transition and configuration space.
+
+    Parameters
+    ----------
+    sensors : sequence of :class:`Sensor`
+    upper_length : L, length of segment 1 (m)
+    q : per-step transition variances, 6 values (phi1, omega1, alpha1, phi2, omega2, alpha2)
+    lower, upper : bounds b and c of C (eq. 9)
+    gravity : norm of g (m/s^2)
+    name : a label (preset name or file)
+    """
+
+    sensors: tuple[Sensor, ...]
+    upper_length: float = DEFAULT_UPPER_LENGTH
+    q: tuple[float, ...] = DEFAULT_Q_LINK * 2
+    lower: tuple[float, ...] = DEFAULT_LOWER
+    upper: tuple[float, ...] = DEFAULT_UPPER
+    gravity: float = kin.GRAVITY
+    name: str = "custom"
+    _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
+
+    # ---- construction -------------------------------------------------------------
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "LimbModel":
+        """A Table 2 configuration (D2A, DA, IAG, I2A) with Table 3 geometry and noise."""
+        key = name.upper()
+        if key not in PRESETS:
+            raise InputError(f"unknown layout '{name}': expected one of {', '.join(PRESETS)} "
+                             "or a path to a layout .toml file")
+        return cls(sensors=PRESETS[key], name=key, **overrides)
+
+    @classmethod
+    def load(cls, spec: str | Path) -> "LimbModel":
+        """A preset name, or a path to a layout TOML file (see :func:`model_from_toml`)."""
+        spec_s = str(spec)
+        if spec_s.upper() in PRESETS:
+            return cls.preset(spec_s)
+        p = Path(spec_s)
+        if p.suffix.lower() == ".toml" or p.exists():
+            return model_from_toml(p)
+        return cls.preset(spec_s)  # raises the "unknown layout" message
+
+    def __post_init__(self):
+        if not self.sensors:
+            raise InputError("a layout needs at least one sensor")
+        names = [c for s in self.sensors for c in s.channels]
+        if len(set(names)) != len(names):
+            raise InputError(f"sensor names give duplicate channels: {names}")
+        if len(self.q) != 6 or any(not (v > 0) for v in self.q):
+            raise InputError("transition q must be 6 positive variances")
+        if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
+            raise InputError("bounds: every lower bound must be below its upper bound")
+
+    # ---- layout -------------------------------------------------------------------
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """Column names of the observation vector, in order."""
+        return tuple(c for s in self.sensors for c in s.channels)
+
+    @property
+    def n_obs(self) -> int:
+        return len(self.channels)
+
+    @property
+    def R_diag(self) -> np.ndarray:
+        """Diagonal of the observation noise covariance R (eq. 12)."""
+        return np.array([s.noise_var for s in self.sensors for _ in s.channels])
+
+    @property
+    def Q_diag(self) -> np.ndarray:
+        return np.asarray(self.q, dtype=float)
+
+    @property
+    def Q(self) -> np.ndarray:
+        return np.diag(self.Q_diag)
+
+    @property
+    def lower_bound(self) -> np.ndarray:
+        return np.asarray(self.lower, dtype=float)
+
+    @property
+    def upper_bound(self) -> np.ndarray:
+        return np.asarray(self.upper, dtype=float)
+
+    @property
+    def forearm_length(self) -> float:
+        """Longest forearm sensor distance (for drawings only; the model needs no such length)."""
+        d = [s.distance for s in self.sensors if s.segment == "forearm"]
+        return max(d + [0.25])
+
+    def sensor_table(self):
+        """Arrays for compiled kernels: kind (0 acc, 1 gyro), segment (1, 2), distance."""
+        if "table" not in self._cache:
+            kind = np.array([0 if s.kind == "accelerometer" else 1 for s in self.sensors], np.int64)
+            seg = np.array([SEGMENTS[s.segment] for s in self.sensors], np.int64)
+            dist = np.array([s.distance for s in self.sensors], float)
+            self._cache["table"] = (kind, seg, dist)
+        return self._cache["table"]
+
+    # ---- transition (eqs. 6-9) ----------------------------------------------------
+    @staticmethod
+    def F(dt: float) -> np.ndarray:
+        """Eqs. (7)-(8): block-diagonal constant-acceleration transition for step ``dt``."""
+        f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+        F = np.zeros((6, 6))
+        F[:3, :3] = f
+        F[3:, 3:] = f
+        return F
+
+    def in_bounds(self, x) -> np.ndarray:
+        """Indicator 1_[b, c](x) of eq. (9), for (N, 6) states."""
+        x = np.atleast_2d(x)
+        return np.all((x >= self.lower_bound) & (x <= self.upper_bound), axis=-1)
+
+    def project(self, x) -> np.ndarray:
+        """Projection into the box C (component-wise clipping, §III-C5 / §IV-B)."""
+        return np.clip(x, self.lower_bound, self.upper_bound)
+
+    # ---- observation (eqs. 3-5, 10-12) ---------------------------------------------
+    def h(self, x) -> np.ndarray:
+        """Noise-free observation vector (N, m) for states ``x`` (N, 6)."""
+        x = np.atleast_2d(x)
+        parts = []
+        for s in self.sensors:
+            if s.kind == "gyroscope":
+                parts.append(kin.gyro(x, SEGMENTS[s.segment]))
+            elif s.segment == "upper":
+                parts.append(kin.accel_upper(x, s.distance, self.gravity))
+            else:
+                parts.append(kin.accel_forearm(x, self.upper_length, s.distance, self.gravity))
+        return np.concatenate(parts, axis=1)
+
+    def jacobian(self, x) -> np.ndarray:
+        """Analytic Jacobian (N, m, 6) of :meth:`h`."""
+        x = np.atleast_2d(x)
+        parts = []
+        for s in self.sensors:
+            if s.kind == "gyroscope":
+                parts.append(kin.jac_gyro(x, SEGMENTS[s.segment]))
+            elif s.segment == "upper":
+                parts.append(kin.jac_accel_upper(x, s.distance, self.gravity))
+            else:
+                parts.append(kin.jac_accel_forearm(x, self.upper_length, s.distance, self.gravity))
+        return np.concatenate(parts, axis=1)
+
+    def describe(self) -> str:
+        lines = [f"layout {self.name}: L = {self.upper_length} m, g = {self.gravity} m/s^2"]
+        for s in self.sensors:
+            where = f"{s.segment}, {s.distance:g} m from its joint" if s.kind == "accelerometer" else s.segment
+            lines.append(f"  {s.name}: {s.kind} on {where}, noise var {s.noise_var:g}")
+        return "\n".join(lines)
+
+
+# ---- TOML -----------------------------------------------------------------------------
+_TOP_KEYS = {"upper_length", "gravity", "sensors", "bounds", "transition"}
+_SENSOR_KEYS = {"name", "type", "segment", "distance", "noise_var"}
+
+
+def _num(v, where: str, positive=False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"{where}: expected a number, got {type(v).__name__} {v!r}")
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise InputError(f"{where}: expected a {'positive ' if positive else ''}finite number, got {v!r}")
+    return float(v)
+
+
+def _vec(v, where: str, sizes=(6,), positive=False) -> tuple[float, ...]:
+    if not isinstance(v, list) or len(v) not in sizes:
+        raise InputError(f"{where}: expected a list of {' or '.join(map(str, sizes))} numbers, got {v!r}")
+    return tuple(_num(e, f"{where}[{i}]", positive) for i, e in enumerate(v))
+
+
+def _unknown(d: dict, allowed: set, where: str):
+    extra = sorted(set(d) - allowed)
+    if extra:
+        raise InputError(f"{where}: unknown key '{extra[0]}' (allowed: {', '.join(sorted(allowed))})")
+
+
+def model_from_toml(path: str | Path) -> LimbModel:
+    """Read a layout TOML file (format in the README); every error names file and key."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"{path}: layout file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: not valid TOML ({e})") from None
+    return model_from_dict(doc, str(path))
+
+
+def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
+    _unknown(doc, _TOP_KEYS, source)
+    if "upper_length" not in doc:
+        raise InputError(f"{source}: missing key 'upper_length' (L, m)")
+    L = _num(doc["upper_length"], f"{source}: upper_length", positive=True)
+    g = _num(doc.get("gravity", kin.GRAVITY), f"{source}: gravity", positive=True)
+    if "sensors" not in doc:
+        raise InputError(f"{source}: missing [[sensors]] tables")
+    if not isinstance(doc["sensors"], list) or not doc["sensors"]:
+        raise InputError(f"{source}: 'sensors' must be a non-empty array of tables [[sensors]]")
+    sensors = []
+    for i, s in enumerate(doc["sensors"]):
+        w = f"{source}: sensors[{i}]"
+        if not isinstance(s, dict):
+            raise InputError(f"{w}: expected a table")
+        _unknown(s, _SENSOR_KEYS, w)
+        for k in ("name", "type", "segment", "noise_var"):
+            if k not in s:
+                raise InputError(f"{w}: missing key '{k}'")
+        name = s["name"]
+        if not isinstance(name, str) or not name or not name.replace("_", "").isalnum():
+            raise InputError(f"{w}.name: expected a non-empty name of letters, digits and '_', got {name!r}")
+        if s["type"] not in KINDS:
+            raise InputError(f"{w}.type: expected 'accelerometer' or 'gyroscope', got {s['type']!r}")
+        if s["segment"] not in SEGMENTS:
+            raise InputError(f"{w}.segment: expected 'upper' or 'forearm', got {s['segment']!r}")
+        if s["type"] == "accelerometer":
+            if "distance" not in s:
+                raise InputError(f"{w}: missing key 'distance' (m from the segment's proximal joint)")
+            dist = _num(s["distance"], f"{w}.distance")
+            if dist < 0:
+                raise InputError(f"{w}.distance: expected a distance >= 0 m, got {dist}")
+        else:
+            dist = _num(s.get("distance", 0.0), f"{w}.distance")
+        nv = _num(s["noise_var"], f"{w}.noise_var", positive=True)
+        sensors.append(Sensor(name, s["type"], s["segment"], dist, nv))
+    kw = {}
+    if "bounds" in doc:
+        b = doc["bounds"]
+        if not isinstance(b, dict):
+            raise InputError(f"{source}: [bounds] must be a table")
+        _unknown(b, {"lower", "upper"}, f"{source}: bounds")
+        for k in ("lower", "upper"):
+            if k not in b:
+                raise InputError(f"{source}: bounds: missing key '{k}'")
+        kw["lower"] = _vec(b["lower"], f"{source}: bounds.lower")
+        kw["upper"] = _vec(b["upper"], f"{source}: bounds.upper")
+        bad = [i for i in range(6) if kw["lower"][i] >= kw["upper"][i]]
+        if bad:
+            raise InputError(f"{source}: bounds: lower[{bad[0]}] must be below upper[{bad[0]}]")
+    if "transition" in doc:
+        t = doc["transition"]
+        if not isinstance(t, dict):
+            raise InputError(f"{source}: [transition] must be a table")
+        _unknown(t, {"q"}, f"{source}: transition")
+        if "q" not in t:
+            raise InputError(f"{source}: transition: missing key 'q'")
+        q = _vec(t["q"], f"{source}: transition.q", sizes=(3, 6), positive=True)
+        kw["q"] = q * 2 if len(q) == 3 else q
+    try:
+        return LimbModel(sensors=tuple(sensors), upper_length=L, gravity=g, name=source, **kw)
+    except InputError as e:
+        raise InputError(f"{source}: {e}") from None

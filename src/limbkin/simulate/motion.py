@@ -1,0 +1,109 @@
+"""Sagittal-plane arm motion for simulation studies (paper §IV-A, protocol of §V-A).
+
+The protocol is a sequence of three motions -- *forearm only*, *straight arm*, *reaching* --
+each repeated at *slow*, *intermediate* and *very fast* speed, so nine equal blocks fill the
+recording.  Inside a block the limb leaves a rest posture for a target posture and comes
+back, again and again, along minimum-jerk profiles (Flash & Hogan 1985), with short pauses;
+a slow postural sway (a few sinusoids of 0.2-0.8 Hz, about 0.02 rad) is added on top.
+
+Speeds (duration of one movement, out or back; each draw varies by +-15 %):
+
+============ ====== ============= ==========
+motion       slow   intermediate  very fast
+============ ====== ============= ==========
+forearm only 1.4 s  0.8 s         0.4 s
+straight arm 1.6 s  0.9 s         0.55 s
+reaching     1.6 s  0.9 s         0.55 s
+============ ====== ============= ==========
+
+Amplitudes (rad, each drawn per block within the ranges below) keep the limb inside the
+human ranges of §IV-C (phi1 in [-pi/6, pi], elbow phi2 in [0, pi], |omega| < 10 rad/s,
+alpha1 in [-40, 70], |alpha2| < 100 rad/s^2).
+
+Angular velocities and accelerations are obtained as in the paper: numerical
+differentiation (``numpy.gradient``) of the angles, followed by a zero-phase 4th-order
+Butterworth low-pass filter at 8 Hz (``scipy.signal.filtfilt``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import butter, filtfilt
+
+SPEEDS = ("slow", "intermediate", "very fast")
+MOTIONS = ("forearm only", "straight arm", "reaching")
+_T = {"forearm only": (1.4, 0.8, 0.4), "straight arm": (1.6, 0.9, 0.55), "reaching": (1.6, 0.9, 0.55)}
+LOWPASS_HZ = 8.0
+
+
+def _minjerk(s):
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def _postures(motion, rng):
+    """(rest, target) postures [phi1, phi2] for one block."""
+    u = rng.uniform
+    if motion == "forearm only":
+        p1 = u(0.0, 0.3)
+        return np.array([p1, u(0.1, 0.3)]), np.array([p1, u(1.4, 2.0)])
+    if motion == "straight arm":
+        p2 = u(0.08, 0.2)
+        return np.array([u(0.0, 0.15), p2]), np.array([u(1.1, 1.6), p2])
+    return np.array([u(0.05, 0.25), u(1.3, 1.7)]), np.array([u(0.9, 1.3), u(0.15, 0.4)])
+
+
+def protocol_angles(duration: float, rate: float, rng: np.random.Generator):
+    """Time stamps (T,) and angles phi1, phi2 (T,) of one protocol run."""
+    n = int(round(duration * rate))
+    t = np.arange(n) / rate
+    phi = np.zeros((n, 2))
+    blocks = [(m, k) for m in MOTIONS for k in range(3)]
+    edges = np.linspace(0.0, duration, len(blocks) + 1)
+    prev_rest = None
+    for (motion, k), t0, t1 in zip(blocks, edges[:-1], edges[1:]):
+        rest, target = _postures(motion, rng)
+        sel = (t >= t0) & (t < t1)
+        tt = t[sel] - t0
+        seg = np.tile(rest, (tt.size, 1))
+        # transition from the previous block's rest posture during the first 0.8 s
+        if prev_rest is not None:
+            s = _minjerk(tt / 0.8)[:, None]
+            seg = prev_rest + (rest - prev_rest) * s
+        tc = 0.9  # movements start after the transition
+        span = t1 - t0
+        while True:
+            T = _T[motion][k] * rng.uniform(0.85, 1.15)
+            pause = rng.uniform(0.15, 0.5)
+            if tc + 2 * T + pause > span - 0.2:
+                break
+            go = _minjerk((tt - tc) / T)[:, None]
+            back = _minjerk((tt - tc - T - pause) / T)[:, None]
+            seg = seg + (target - rest) * (go - back)
+            tc += 2 * T + 2 * pause
+        phi[sel] = seg
+        prev_rest = rest
+    # postural sway
+    for j in range(2):
+        for _ in range(3):
+            f = rng.uniform(0.2, 0.8)
+            phi[:, j] += rng.uniform(0.003, 0.008) * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    phi[:, 1] = np.maximum(phi[:, 1], 0.02)
+    return t, phi[:, 0], phi[:, 1]
+
+
+def differentiate(angle, rate, cutoff_hz: float = LOWPASS_HZ):
+    """omega, alpha from an angle series: np.gradient twice, each low-passed (Butterworth 4,
+    zero phase).  Used by the simulator and by reference-kinematics code."""
+    b, a = butter(4, cutoff_hz / (0.5 * rate))
+    om = filtfilt(b, a, np.gradient(angle, 1.0 / rate))
+    al = filtfilt(b, a, np.gradient(om, 1.0 / rate))
+    return om, al
+
+
+def protocol_states(duration: float = 50.0, rate: float = 50.0, rng=None):
+    """True states (T, 6) [phi1, omega1, alpha1, phi2, omega2, alpha2] and time stamps."""
+    rng = np.random.default_rng(rng)
+    t, p1, p2 = protocol_angles(duration, rate, rng)
+    o1, a1 = differentiate(p1, rate)
+    o2, a2 = differentiate(p2, rate)
+    return t, np.stack([p1, o1, a1, p2, o2, a2], axis=1)

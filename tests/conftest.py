@@ -1,0 +1,20 @@
+"""Shared fixtures.  Tests are grouped by topic: model, estimators, simulation, io, cli."""
+import numpy as np
+import pytest
+
+from limbkin.model import LimbModel
+
+
+@pytest.fixture(params=["D2A", "DA", "IAG", "I2A"])
+def preset(request):
+    return LimbModel.preset(request.param)
+
+
+def random_states(rng, n, model=None):
+    """States spread over C (the box of §IV-C), rates well inside it."""
+    m = model or LimbModel.preset("I2A")
+    lo, hi = m.lower_bound, m.upper_bound
+    X = rng.uniform(lo, hi, size=(n, 6))
+    X[:, [1, 4]] *= 0.5
+    X[:, [2, 5]] *= 0.5
+    return X

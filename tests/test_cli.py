@@ -1,0 +1,85 @@
+"""The command line end to end: the README's commands, and errors without tracebacks."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from limbkin.cli.main import main
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "limbkin", *map(str, args)], capture_output=True, text=True)
+
+
+def test_simulate_estimate_evaluate_plot(tmp_path):
+    rec, truth, est, fig = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv", "fig.png"))
+    assert main(["simulate", "--layout", "I2A", "--seed", "1", "--duration", "12", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    assert main(["estimate", str(rec), "--layout", "I2A", "--method", "c-erpf", "--particles", "400",
+                 "-o", str(est)]) == 0
+    header = est.read_text().splitlines()[0].split(",")
+    assert header[:7] == ["time", "phi1", "omega1", "alpha1", "phi2", "omega2", "alpha2"]
+    assert header[7:13] == [f"{c}_sd" for c in header[1:7]] and "ess" in header
+    p = run("evaluate", est, truth, "--json")
+    assert p.returncode == 0, p.stderr
+    scores = json.loads(p.stdout)
+    assert set(scores) >= {"score", "rmse", "cover1", "cover2"}
+    assert scores["score"]["omega2"] < 0.2   # it tracks the forearm
+    assert main(["plot", str(est), "--truth", str(truth), "-o", str(fig)]) == 0
+    assert fig.stat().st_size > 10_000 and fig.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("method", ["ekf", "c-ekf", "erpf", "bootstrap"])
+def test_every_method_and_init_from(tmp_path, method):
+    rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
+    main(["simulate", "--layout", "IAG", "--duration", "5", "-o", str(rec), "--truth", str(truth)])
+    assert main(["estimate", str(rec), "--layout", "IAG", "--method", method, "--particles", "200",
+                 "--init-from", str(truth), "-o", str(est)]) == 0
+    rows = est.read_text().splitlines()
+    assert len(rows) == 251
+
+
+def test_custom_layout_file(tmp_path):
+    lay = tmp_path / "wrist.toml"
+    lay.write_text('upper_length = 0.28\n[[sensors]]\nname = "w"\ntype = "accelerometer"\n'
+                   'segment = "forearm"\ndistance = 0.2\nnoise_var = 0.0036\n')
+    rec, est = tmp_path / "rec.csv", tmp_path / "est.csv"
+    assert main(["simulate", "--layout", str(lay), "--duration", "4", "-o", str(rec)]) == 0
+    assert rec.read_text().splitlines()[0] == "time,w_x,w_y"
+    assert main(["estimate", str(rec), "--layout", str(lay), "--particles", "100", "-o", str(est)]) == 0
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["estimate", "missing.csv", "-o", "x.csv"], "missing.csv: file not found"),
+    (["estimate", "REC", "--method", "ukf", "-o", "x.csv"], "unknown method 'ukf'"),
+    (["estimate", "REC", "--layout", "DA", "-o", "x.csv"], "column 'acc12_x' missing"),
+    (["estimate", "REC", "--layout", "nope.toml", "-o", "x.csv"], "nope.toml: layout file not found"),
+    (["estimate", "REC", "-o", "no/such/dir/x.csv"], "does not exist"),
+    (["simulate", "--layout", "XYZ", "-o", "x.csv"], "unknown layout 'XYZ'"),
+])
+def test_user_errors_give_one_line_and_status_2(tmp_path, args, expect):
+    rec = tmp_path / "rec.csv"
+    main(["simulate", "--duration", "3", "-o", str(rec)])
+    args = [str(rec) if a == "REC" else a for a in args]
+    p = subprocess.run([sys.executable, "-m", "limbkin", *args], capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 2
+    assert expect in p.stderr and "Traceback" not in p.stderr
+    assert p.stderr.strip().count("\n") == 0
+
+
+def test_help_explains_units_and_conventions():
+    for cmd in ("simulate", "estimate", "evaluate", "reproduce", "plot"):
+        p = run(cmd, "--help")
+        assert p.returncode == 0
+        assert "rad/s" in p.stdout and "specific force" in p.stdout
+
+
+def test_evaluate_rejects_mismatched_time_stamps(tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    hdr = "time,phi1,omega1,alpha1,phi2,omega2,alpha2\n"
+    a.write_text(hdr + "0,0,0,0,0,0,0\n0.5,0,0,0,0,0,0\n")
+    b.write_text(hdr + "0,0,0,0,0,0,0\n0.02,0,0,0,0,0,0\n")
+    p = run("evaluate", a, b)
+    assert p.returncode == 2 and "row 3" in p.stderr
