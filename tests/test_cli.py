@@ -83,3 +83,22 @@ def test_evaluate_rejects_mismatched_time_stamps(tmp_path):
     b.write_text(hdr + "0,0,0,0,0,0,0\n0.02,0,0,0,0,0,0\n")
     p = run("evaluate", a, b)
     assert p.returncode == 2 and "row 3" in p.stderr
+
+
+def test_batch_command_matches_estimate(tmp_path):
+    recs = []
+    for s in (1, 2):
+        r = tmp_path / f"w{s}.csv"
+        main(["simulate", "--seed", str(s), "--duration", "3", "-o", str(r)])
+        recs.append(r)
+    out = tmp_path / "out"
+    assert main(["batch", *map(str, recs), "--particles", "300", "--seed", "5", "-o", str(out)]) == 0
+    main(["estimate", str(recs[1]), "--particles", "300", "--seed", "6", "-o", str(tmp_path / "alone.csv")])
+    assert (out / "w2.est.csv").read_text() == (tmp_path / "alone.csv").read_text()
+
+
+def test_bench_prints_the_figures():
+    p = run("bench", "--quick")
+    assert p.returncode == 0, p.stderr
+    for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF"):
+        assert key in p.stdout

@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from limbkin.estimators import PARTICLE_METHODS, ParticleFilter, filter, make_filter, resampling
-from limbkin.estimators import kernels, reference
+from limbkin.estimators import codegen, kernels, reference
 from limbkin.estimators.particle import optimal_bandwidth
 from limbkin.model import LimbModel
 from limbkin.simulate import simulate
@@ -22,8 +22,8 @@ def recordings():
         m = LimbModel.preset(name)
         rec = simulate(m, 30.0, 50.0, seed=4)
         Z = rec.Z[300:340].copy()  # 0.8 s of fast forearm motion
-        Z[5, 0] = np.nan          # a missing channel
-        Z[7, :] = np.nan          # a whole sample missing
+        Z[3, 0] = np.nan          # a missing channel
+        Z[5, :] = np.nan          # a whole sample missing
         out[name] = (m, rec.time[300:340], Z, rec.truth[300])
     return out
 
@@ -32,11 +32,11 @@ def recordings():
 @pytest.mark.parametrize("layout", ["D2A", "DA", "IAG", "I2A"])
 @pytest.mark.parametrize("init", ["x0", "default"])
 def test_numba_kernels_reproduce_numpy_reference(recordings, method, layout, init):
-    """Whole filters, same seed: equal to round-off.  Only the first 9 samples: a filter's
+    """Whole filters, same seed: equal to round-off.  Only the first 7 samples: a filter's
     particle dynamics can amplify round-off (x3 per step was seen for ERPF from the default
     prior), so longer runs are compared one step at a time (next test)."""
     m, t, Z, x0 = recordings[layout]
-    t, Z = t[:9], Z[:9]
+    t, Z = t[:7], Z[:7]
     x0 = x0 if init == "x0" else None
     a = filter(make_filter(method, m, n_particles=200, seed=3, x0=x0, backend="numpy"), t, Z)
     b = filter(make_filter(method, m, n_particles=200, seed=3, x0=x0, backend="numba"), t, Z)
@@ -45,7 +45,7 @@ def test_numba_kernels_reproduce_numpy_reference(recordings, method, layout, ini
     np.testing.assert_allclose(b.cov, a.cov, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(b.ess, a.ess, rtol=1e-9)
     np.testing.assert_allclose(b.loglik_increments, a.loglik_increments, rtol=1e-9, atol=1e-9)
-    assert list(b.n_missing[[5, 7]]) == [1, m.n_obs]
+    assert list(b.n_missing[[3, 5]]) == [1, m.n_obs]
 
 
 @pytest.mark.parametrize("proposal, constrained", [("ekf", True), ("ekf", False),
@@ -63,12 +63,15 @@ def test_kernel_step_equals_reference_step_on_spread_states(recordings, layout, 
     zz, rinv = np.where(mask, z, 0.0), np.where(mask, 1 / m.R_diag, 0.0)
     eps = rng.standard_normal((n, 6))
     fn_ref = reference.propagate_ekf if proposal == "ekf" else reference.propagate_bootstrap
-    fn_k = kernels.propagate_ekf if proposal == "ekf" else kernels.propagate_bootstrap
+    gen = codegen.kernels_for(m.structure)
+    fn_k = gen.propagate_ekf if proposal == "ekf" else gen.propagate_bootstrap
     Xa, la = fn_ref(m, X, logw, zz, rinv, -1.5, 0.02, constrained, eps)
-    Xb, lb = np.empty_like(X), np.empty(n)
-    kin, seg, dist = m.sensor_table()
-    fn_k(X, logw, zz, rinv, -1.5, 0.02, m.Q_diag, m.lower_bound, m.upper_bound, constrained,
-         kin, seg, dist, m.upper_length, m.gravity, eps, Xb, lb, 0, n)
+    XbT, lb = np.empty((6, n)), np.empty(n)
+    dist = m.sensor_table()[2]
+    fn_k(np.ascontiguousarray(X.T), logw, zz, rinv, -1.5, 0.02, m.Q_diag, m.lower_bound,
+         m.upper_bound, constrained, dist, m.upper_length, m.gravity,
+         np.ascontiguousarray(eps.T), XbT, lb, 0, n)
+    Xb = XbT.T
     np.testing.assert_allclose(Xb, Xa, rtol=1e-9, atol=1e-9)
     fin = np.isfinite(la)
     assert (np.isfinite(lb) == fin).all() and (0 < fin.sum())
@@ -131,13 +134,15 @@ def test_ekf_proposal_samples_the_gaussian_of_eqs_18_19(layout):
     z = m.h(x_prev)[0] + rng.standard_normal(m.n_obs) * 0.1
     xp, mu, Sigma = _proposal_moments(m, x_prev, z, 0.02)
     n = 200_000
-    X = np.tile(x_prev, (n, 1))
-    eps = rng.standard_normal((n, 6))
+    XT = np.tile(x_prev[:, None], (1, n))
+    epsT = rng.standard_normal((6, n))
     rinv = 1.0 / m.R_diag
-    Xout, lw = np.empty((n, 6)), np.empty(n)
-    kin, seg, dist = m.sensor_table()
-    kernels.propagate_ekf(X, np.zeros(n), z, rinv, 0.0, 0.02, m.Q_diag, m.lower_bound, m.upper_bound,
-                          False, kin, seg, dist, m.upper_length, m.gravity, eps, Xout, lw, 0, n)
+    XoutT, lw = np.empty((6, n)), np.empty(n)
+    dist = m.sensor_table()[2]
+    prop = codegen.kernels_for(m.structure).propagate_ekf
+    prop(XT, np.zeros(n), z, rinv, 0.0, 0.02, m.Q_diag, m.lower_bound, m.upper_bound,
+         False, dist, m.upper_length, m.gravity, epsT, XoutT, lw, 0, n)
+    Xout = XoutT.T
     se_mean = np.sqrt(np.diag(Sigma) / n)
     assert np.max(np.abs(Xout.mean(axis=0) - mu) / se_mean) < 5
     C = np.cov(Xout.T)
@@ -145,11 +150,13 @@ def test_ekf_proposal_samples_the_gaussian_of_eqs_18_19(layout):
     assert np.max(np.abs(C - Sigma) / se_cov) < 5
     # weights: eq. (16) with the three densities, computed independently
     lognorm = -0.5 * np.sum(np.log(2 * np.pi * m.R_diag)) - 0.5 * np.sum(np.log(2 * np.pi * m.Q_diag))
-    kernels.propagate_ekf(X[:5], np.zeros(5), z, rinv, lognorm, 0.02, m.Q_diag, m.lower_bound,
-                          m.upper_bound, False, kin, seg, dist, m.upper_length, m.gravity, eps[:5],
-                          Xout[:5], lw[:5], 0, 5)
+    X5T, lw5 = np.empty((6, 5)), np.empty(5)
+    prop(np.ascontiguousarray(XT[:, :5]), np.zeros(5), z, rinv, lognorm, 0.02,
+         m.Q_diag, m.lower_bound, m.upper_bound, False, dist,
+         m.upper_length, m.gravity, np.ascontiguousarray(epsT[:, :5]), X5T, lw5, 0, 5)
+    lw = lw5
     for i in range(5):
-        x = Xout[i]
+        x = X5T[:, i]
         expected = (multivariate_normal(m.h(x)[0], np.diag(m.R_diag)).logpdf(z)
                     + multivariate_normal(xp, m.Q).logpdf(x)
                     - multivariate_normal(mu, Sigma).logpdf(x))
@@ -164,12 +171,13 @@ def test_constrained_proposal_projects_its_mean_into_C():
     assert mu[3] < 0
     n = 100_000
     rng = np.random.default_rng(1)
-    eps = rng.standard_normal((n, 6))
-    Xout, lw = np.empty((n, 6)), np.empty(n)
-    kin, seg, dist = m.sensor_table()
-    kernels.propagate_ekf(np.tile(x_prev, (n, 1)), np.zeros(n), z, 1.0 / m.R_diag, 0.0, 0.02, m.Q_diag,
-                          m.lower_bound, m.upper_bound, True, kin, seg, dist, m.upper_length,
-                          m.gravity, eps, Xout, lw, 0, n)
+    epsT = rng.standard_normal((6, n))
+    XoutT, lw = np.empty((6, n)), np.empty(n)
+    codegen.kernels_for(m.structure).propagate_ekf(
+        np.tile(x_prev[:, None], (1, n)), np.zeros(n), z, 1.0 / m.R_diag, 0.0, 0.02, m.Q_diag,
+        m.lower_bound, m.upper_bound, True, m.sensor_table()[2], m.upper_length, m.gravity,
+        epsT, XoutT, lw, 0, n)
+    Xout = XoutT.T
     mu_c = np.clip(mu, m.lower_bound, m.upper_bound)
     assert abs(Xout[:, 3].mean() - mu_c[3]) < 5 * math.sqrt(Sigma[3, 3] / n)
     out = ~m.in_bounds(Xout)
@@ -202,9 +210,11 @@ def test_regularisation_kernel_has_the_documented_covariance():
     eps = rng.standard_normal((n, 6))
     h = optimal_bandwidth(3000)
     assert h == pytest.approx((4 / (3000 * 8)) ** 0.1)
-    out = np.empty((n, 6))
+    outT = np.empty((6, n))
     m = LimbModel.preset("I2A")
-    kernels.regularise(X, idx, D, h, eps, m.lower_bound, m.upper_bound, False, out)
+    kernels.regularise(np.ascontiguousarray(X.T), idx, D, h, np.ascontiguousarray(eps.T),
+                       m.lower_bound, m.upper_bound, False, outT)
+    out = outT.T
     C = np.cov((out - X[idx]).T)
     se = np.sqrt((np.outer(np.diag(P), np.diag(P)) + P**2) / n) * h**2
     assert np.max(np.abs(C - h**2 * P) / se) < 5

@@ -1,6 +1,6 @@
 """The ``limbkin`` command line.
 
-Commands: simulate, estimate, evaluate, reproduce, plot, diagram, demo.  Every user mistake
+Commands: simulate, estimate, batch, evaluate, reproduce, plot, diagram, demo, bench.  Every user mistake
 is reported as one line ``limbkin: error: ...`` with exit status 2.
 """
 from __future__ import annotations
@@ -112,6 +112,25 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("estimate", help="estimate CSV")
     pl.add_argument("--truth", help="truth CSV")
     pl.add_argument("-o", "--output", required=True, help="image to write (.png, .svg, .pdf)")
+
+    bt = sub.add_parser("batch", help="reconstruct many recordings at once on all cores", **_fmt(
+        "Estimate several recordings together (one filter per recording, spread over the "
+        "cores); the k-th recording uses seed SEED + k, and each result is identical to "
+        "running `limbkin estimate` on it alone with that seed."))
+    bt.add_argument("recordings", nargs="+", help="recording CSVs (same layout)")
+    bt.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
+    bt.add_argument("--method", default="c-erpf", help=METHOD_HELP)
+    bt.add_argument("--particles", type=_positive_int, default=3000, help="default 3000")
+    bt.add_argument("--seed", type=int, default=0, help="seed of the first recording (default 0)")
+    bt.add_argument("--workers", type=_positive_int, help="parallel filters (default: all cores)")
+    bt.add_argument("-o", "--outdir", required=True,
+                    help="folder for the estimates (NAME.est.csv for each NAME.csv)")
+
+    bn = sub.add_parser("bench", help="measure the filters' speed (particle-steps/s, wearers in real time)",
+                        **_fmt("Print speed figures of C-ERPF on I2A: compiled path vs the NumPy "
+                               "reference at 300, 3000 and 30000 particles, wearers followed in "
+                               "real time on all cores, online step latency, EKF samples/s."))
+    bn.add_argument("--quick", action="store_true", help="smaller sizes and budgets (a smoke run)")
 
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
@@ -241,6 +260,38 @@ def cmd_plot(a):
     print(f"wrote {a.output}")
 
 
+def cmd_batch(a):
+    from ..batch import run_batch
+    from ..errors import InputError
+    from ..io import read_recording, write_estimate
+    from ..model import LimbModel
+
+    model = LimbModel.load(a.layout)
+    outdir = Path(a.outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    names = [Path(r).stem for r in a.recordings]
+    if len(set(names)) != len(names):
+        raise InputError("batch: recordings must have distinct file names (outputs are NAME.est.csv)")
+    jobs = [(model, *read_recording(r, model.channels)) for r in a.recordings]
+    prog = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
+    results = run_batch(jobs, a.method, n_particles=a.particles, seed=a.seed, workers=a.workers,
+                        progress=prog)
+    for name, res in zip(names, results):
+        write_estimate(outdir / f"{name}.est.csv", res)
+    print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "
+          f"{a.seed}..{a.seed + len(results) - 1})")
+
+
+def cmd_bench(a):
+    from ..bench import run
+
+    run(quick=a.quick)
+
+
 def cmd_diagram(a):
     from ..plotting import plot_geometry
 
@@ -277,7 +328,8 @@ def cmd_demo(a):
 
 
 COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
-            "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo}
+            "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
+            "batch": cmd_batch, "bench": cmd_bench}
 
 
 def main(argv=None) -> int:

@@ -1,306 +1,210 @@
-"""Compiled (numba, nopython) per-particle kernels: the default fast path.
+"""Compiled (numba) kernels shared by the particle filters' fast path.
 
-They compute exactly what :mod:`limbkin.estimators.reference` computes with batched NumPy
-linear algebra, from the same pre-drawn standard normals, so the two agree to round-off
-(tests check 1e-9).  Each kernel processes particles ``[start, stop)`` and releases the GIL,
-so a thread pool can split one filter's particles, or run many wearers' filters at once.
-
-Per particle (C-ERPF / ERPF, paper Table 1, eqs. 16-19), with ``xp = F x_{t-1}``::
-
-    Lambda = Q^-1 + H^T R^-1 H          (eq. 18, H = dh/dx at xp; 6x6, Cholesky C C^T)
-    mu     = xp + Lambda^-1 H^T R^-1 (z - h(xp))   (eq. 19 rearranged)
-    mu     <- clip(mu, b, c)            (constrained: projection into C, §III-C5)
-    x      = mu + C^-T eps,  eps ~ N(0, I6)        (so x ~ N(mu, Lambda^-1))
-    log w += log p(z|x) + log f(x|x_{t-1}) - log q(x)   (eq. 16, f includes 1_C (eq. 9))
-
-Missing channels enter with ``rinv = 0`` (infinite variance): they drop out of H^T R^-1 H,
-of the mean shift and of the likelihood.
+The per-particle propagation and weighting of eqs. (16)-(19) is generated per sensor
+layout by :mod:`limbkin.estimators.codegen`; this module holds the layout-independent
+parts: weight normalisation with the moments of eqs. (15) and (17), systematic resampling
+and the post-regularisation jitter.  All take particles structure-of-arrays, ``XT`` of shape
+``(6, N)`` (the transpose of the filter's ``(N, 6)`` array, stored in Fortran order so that
+``X.T`` is C-contiguous), compile with NumPy's error model, release the GIL, and reproduce
+:mod:`limbkin.estimators.reference` to round-off.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit
+
+from .fastmath import exp_array, njit
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
+INV_TWO_PI = 1.0 / TWO_PI
 LOG2PI = math.log(2.0 * math.pi)
+NEG_INF = -np.inf
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _wrap(a):
-    w = (a + PI) % TWO_PI - PI
-    if w == -PI:
-        w = PI
-    return w
+    """Angle to ]-pi, pi], branch-free; exact (a returned unchanged) inside that interval."""
+    w = a - TWO_PI * math.floor((a + PI) * INV_TWO_PI)
+    return PI if w == -PI else w
 
 
-@njit(cache=True)
-def _observe(x, kind, seg, dist, L, g, h, H, jac):
-    """h(x) into ``h`` (m,), and if ``jac`` its Jacobian into ``H`` (m, 6) (eqs. 3-5, 11)."""
-    i = 0
-    for s in range(kind.shape[0]):
-        if kind[s] == 1:  # gyroscope, eq. (11)
-            h[i] = x[1] + (x[4] if seg[s] == 2 else 0.0)
-            if jac:
-                for k in range(6):
-                    H[i, k] = 0.0
-                H[i, 1] = 1.0
-                if seg[s] == 2:
-                    H[i, 4] = 1.0
-            i += 1
-        elif seg[s] == 1:  # accelerometer on segment 1, eq. (3)
-            l = dist[s]
-            c1 = math.cos(x[0])
-            s1 = math.sin(x[0])
-            h[i] = -l * x[1] * x[1] - g * c1
-            h[i + 1] = l * x[2] + g * s1
-            if jac:
-                for k in range(6):
-                    H[i, k] = 0.0
-                    H[i + 1, k] = 0.0
-                H[i, 0] = g * s1
-                H[i, 1] = -2.0 * l * x[1]
-                H[i + 1, 0] = g * c1
-                H[i + 1, 2] = l
-            i += 2
-        else:  # accelerometer on segment 2, eqs. (4)-(5)
-            l = dist[s]
-            om1 = x[1]
-            al1 = x[2]
-            c2 = math.cos(x[3])
-            s2 = math.sin(x[3])
-            th = x[0] + x[3]
-            ct = math.cos(th)
-            st = math.sin(th)
-            om = om1 + x[4]
-            al = al1 + x[5]
-            w2 = om1 * om1
-            h[i] = -L * w2 * c2 + L * al1 * s2 - l * om * om - g * ct
-            h[i + 1] = L * w2 * s2 + L * al1 * c2 + l * al + g * st
-            if jac:
-                H[i, 0] = g * st
-                H[i, 1] = -2.0 * L * om1 * c2 - 2.0 * l * om
-                H[i, 2] = L * s2
-                H[i, 3] = L * w2 * s2 + L * al1 * c2 + g * st
-                H[i, 4] = -2.0 * l * om
-                H[i, 5] = 0.0
-                H[i + 1, 0] = g * ct
-                H[i + 1, 1] = 2.0 * L * om1 * s2
-                H[i + 1, 2] = L * c2 + l
-                H[i + 1, 3] = L * w2 * c2 - L * al1 * s2 + g * ct
-                H[i + 1, 4] = 0.0
-                H[i + 1, 5] = l
-            i += 2
-
-
-@njit(cache=True, inline="always")
-def _predict(X, p, dt, xp):
-    """xp = F(dt) x for particle p (eqs. 7-8), angles wrapped."""
-    half = 0.5 * dt * dt
-    for k in (0, 3):
-        xp[k] = _wrap(X[p, k] + dt * X[p, k + 1] + half * X[p, k + 2])
-        xp[k + 1] = X[p, k + 1] + dt * X[p, k + 2]
-        xp[k + 2] = X[p, k + 2]
-
-
-@njit(cache=True, inline="always")
-def _log_transition(x, xp, q, lower, upper, constrained):
-    """log f(x | x_{t-1}) of eq. (9) up to the constant -0.5 sum log(2 pi q)."""
-    s = 0.0
+@njit(inline="always")
+def _effective_bounds(lower, upper, constrained):
+    """The box a kernel applies: C itself, or (-inf, inf) for unconstrained filters, so that
+    every comparison can stay branch-free."""
+    lo = np.empty(6)
+    hi = np.empty(6)
     for k in range(6):
-        d = x[k] - xp[k]
-        if k == 0 or k == 3:
-            d = _wrap(d)
-        s += d * d / q[k]
-        if constrained and (x[k] < lower[k] or x[k] > upper[k]):
-            return -np.inf
-    return -0.5 * s
+        lo[k] = lower[k] if constrained else NEG_INF
+        hi[k] = upper[k] if constrained else np.inf
+    return lo, hi
 
 
-@njit(cache=True, inline="always")
-def _log_lik(h, z, rinv):
-    s = 0.0
-    for i in range(h.shape[0]):
-        r = z[i] - h[i]
-        s += r * r * rinv[i]
-    return -0.5 * s
-
-
-@njit(cache=True, nogil=True)
-def propagate_ekf(X, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,
-                  kind, seg, dist, L, g, eps, Xout, logw_out, start, stop):
-    """C-ERPF / ERPF propagation and weight update for particles [start, stop)."""
-    m = z.shape[0]
-    h = np.empty(m)
-    H = np.empty((m, 6))
-    C = np.empty((6, 6))
-    b = np.empty(6)
-    xp = np.empty(6)
-    x = np.empty(6)
-    for p in range(start, stop):
-        _predict(X, p, dt, xp)
-        _observe(xp, kind, seg, dist, L, g, h, H, True)
-        # Lambda = Q^-1 + H^T R^-1 H (lower triangle), b = H^T R^-1 (z - h)
-        for i in range(6):
-            bi = 0.0
-            for k in range(m):
-                bi += H[k, i] * rinv[k] * (z[k] - h[k])
-            b[i] = bi
-            for j in range(i + 1):
-                s = 0.0
-                for k in range(m):
-                    s += H[k, i] * rinv[k] * H[k, j]
-                C[i, j] = s
-            C[i, i] += 1.0 / q[i]
-        # Cholesky, in place (lower)
-        logdet_half = 0.0
-        for j in range(6):
-            s = C[j, j]
-            for k in range(j):
-                s -= C[j, k] * C[j, k]
-            d = math.sqrt(s)
-            C[j, j] = d
-            logdet_half += math.log(d)
-            for i in range(j + 1, 6):
-                s = C[i, j]
-                for k in range(j):
-                    s -= C[i, k] * C[j, k]
-                C[i, j] = s / d
-        # solve C y = b (forward), then C^T dmu = y (backward): dmu in b
-        for i in range(6):
-            s = b[i]
-            for k in range(i):
-                s -= C[i, k] * b[k]
-            b[i] = s / C[i, i]
-        for i in range(5, -1, -1):
-            s = b[i]
-            for k in range(i + 1, 6):
-                s -= C[k, i] * b[k]
-            b[i] = s / C[i, i]
-        # mu (projected if constrained), then x = mu + C^-T eps (backward substitution)
-        e2 = 0.0
-        for i in range(5, -1, -1):
-            s = eps[p, i]
-            e2 += s * s
-            for k in range(i + 1, 6):
-                s -= C[k, i] * x[k]
-            x[i] = s / C[i, i]
-        for i in range(6):
-            mu = xp[i] + b[i]
-            if constrained:
-                if mu < lower[i]:
-                    mu = lower[i]
-                elif mu > upper[i]:
-                    mu = upper[i]
-            x[i] += mu
-        x[0] = _wrap(x[0])
-        x[3] = _wrap(x[3])
-        logq = -0.5 * e2 + logdet_half - 3.0 * LOG2PI
-        lf = _log_transition(x, xp, q, lower, upper, constrained)
-        for i in range(6):
-            Xout[p, i] = x[i]
-        if lf == -np.inf:
-            logw_out[p] = -np.inf
-            continue
-        _observe(x, kind, seg, dist, L, g, h, H, False)
-        lw = logw[p] + _log_lik(h, z, rinv) + lognorm + lf - logq
-        logw_out[p] = lw if lw == lw else -np.inf  # NaN -> -inf
-
-
-@njit(cache=True, nogil=True)
-def propagate_bootstrap(X, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,
-                        kind, seg, dist, L, g, eps, Xout, logw_out, start, stop):
-    """Bootstrap filter: x ~ f(x | x_{t-1}) (eq. 9), log w += log p(z | x) (and 1_C)."""
-    m = z.shape[0]
-    h = np.empty(m)
-    H = np.empty((m, 6))
-    xp = np.empty(6)
-    x = np.empty(6)
-    for p in range(start, stop):
-        _predict(X, p, dt, xp)
-        inside = True
-        for i in range(6):
-            v = xp[i] + math.sqrt(q[i]) * eps[p, i]
-            if i == 0 or i == 3:
-                v = _wrap(v)
-            x[i] = v
-            Xout[p, i] = v
-            if constrained and (v < lower[i] or v > upper[i]):
-                inside = False
-        if not inside:
-            logw_out[p] = -np.inf
-            continue
-        _observe(x, kind, seg, dist, L, g, h, H, False)
-        lw = logw[p] + _log_lik(h, z, rinv) + lognorm
-        logw_out[p] = lw if lw == lw else -np.inf
-
-
-@njit(cache=True, nogil=True)
-def normalise_moments(logw, X, mean, cov):
-    """Normalise log-weights in place; fill mean (eq. 15) and cov (eq. 17).
+@njit(nogil=True, fastmath={"contract", "reassoc"})
+def normalise_moments(logw, XT, mean, cov):
+    """Normalise log-weights in place; fill mean (eq. 15) and cov (eq. 17) of XT (6, N).
 
     Returns (log of the sum of the incoming weights, ESS).  All -inf: returns -inf, 0.
+    (Sums are vectorised, so their rounding differs from a sequential sum at 1e-16.)
     """
     n = logw.shape[0]
-    mx = -np.inf
+    mx = NEG_INF
     for p in range(n):
-        if logw[p] > mx:
-            mx = logw[p]
-    if mx == -np.inf:
-        return -np.inf, 0.0
+        mx = max(mx, logw[p])
+    if mx == NEG_INF:
+        return NEG_INF, 0.0
+    sh = np.empty(n)
+    w = np.empty(n)
+    for p in range(n):
+        sh[p] = logw[p] - mx
+    exp_array(sh, w, n)
     s = 0.0
     for p in range(n):
-        s += math.exp(logw[p] - mx)
-    lse = mx + math.log(s)
+        s += w[p]
+    lse_off = math.log(s)
+    inv_s = 1.0 / s
     s2 = 0.0
+    for p in range(n):
+        logw[p] = sh[p] - lse_off
+        w[p] *= inv_s
+        s2 += w[p] * w[p]
     for k in range(6):
-        mean[k] = 0.0
+        row = XT[k]
+        a = 0.0
+        for p in range(n):
+            a += w[p] * row[p]
+        mean[k] = a
+    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
+    m0, m1, m2, m3, m4, m5 = mean[0], mean[1], mean[2], mean[3], mean[4], mean[5]
+    # one pass per covariance row (i + 1 vectorised sums each)
+    a0 = 0.0
     for p in range(n):
-        logw[p] -= lse
-        w = math.exp(logw[p])
-        s2 += w * w
-        for k in range(6):
-            mean[k] += w * X[p, k]
-    for i in range(6):
-        for j in range(6):
-            cov[i, j] = 0.0
+        g = w[p] * (x0[p] - m0)
+        a0 += g * (x0[p] - m0)
+    cov[0, 0] = a0
+    a0 = a1 = 0.0
     for p in range(n):
-        w = math.exp(logw[p])
-        if w == 0.0:
-            continue
-        for i in range(6):
-            di = X[p, i] - mean[i]
-            for j in range(i + 1):
-                cov[i, j] += w * di * (X[p, j] - mean[j])
-    for i in range(6):
-        for j in range(i):
-            cov[j, i] = cov[i, j]
-    return lse, 1.0 / s2
+        g = w[p] * (x1[p] - m1)
+        a0 += g * (x0[p] - m0)
+        a1 += g * (x1[p] - m1)
+    cov[1, 0] = a0
+    cov[0, 1] = a0
+    cov[1, 1] = a1
+    a0 = a1 = a2 = 0.0
+    for p in range(n):
+        g = w[p] * (x2[p] - m2)
+        a0 += g * (x0[p] - m0)
+        a1 += g * (x1[p] - m1)
+        a2 += g * (x2[p] - m2)
+    cov[2, 0] = a0
+    cov[0, 2] = a0
+    cov[2, 1] = a1
+    cov[1, 2] = a1
+    cov[2, 2] = a2
+    a0 = a1 = a2 = a3 = 0.0
+    for p in range(n):
+        g = w[p] * (x3[p] - m3)
+        a0 += g * (x0[p] - m0)
+        a1 += g * (x1[p] - m1)
+        a2 += g * (x2[p] - m2)
+        a3 += g * (x3[p] - m3)
+    cov[3, 0] = a0
+    cov[0, 3] = a0
+    cov[3, 1] = a1
+    cov[1, 3] = a1
+    cov[3, 2] = a2
+    cov[2, 3] = a2
+    cov[3, 3] = a3
+    a0 = a1 = a2 = a3 = a4 = 0.0
+    for p in range(n):
+        g = w[p] * (x4[p] - m4)
+        a0 += g * (x0[p] - m0)
+        a1 += g * (x1[p] - m1)
+        a2 += g * (x2[p] - m2)
+        a3 += g * (x3[p] - m3)
+        a4 += g * (x4[p] - m4)
+    cov[4, 0] = a0
+    cov[0, 4] = a0
+    cov[4, 1] = a1
+    cov[1, 4] = a1
+    cov[4, 2] = a2
+    cov[2, 4] = a2
+    cov[4, 3] = a3
+    cov[3, 4] = a3
+    cov[4, 4] = a4
+    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
+    for p in range(n):
+        g = w[p] * (x5[p] - m5)
+        a0 += g * (x0[p] - m0)
+        a1 += g * (x1[p] - m1)
+        a2 += g * (x2[p] - m2)
+        a3 += g * (x3[p] - m3)
+        a4 += g * (x4[p] - m4)
+        a5 += g * (x5[p] - m5)
+    cov[5, 0] = a0
+    cov[0, 5] = a0
+    cov[5, 1] = a1
+    cov[1, 5] = a1
+    cov[5, 2] = a2
+    cov[2, 5] = a2
+    cov[5, 3] = a3
+    cov[3, 5] = a3
+    cov[5, 4] = a4
+    cov[4, 5] = a4
+    cov[5, 5] = a5
+    return mx + lse_off, 1.0 / s2
 
 
-@njit(cache=True, nogil=True)
-def regularise(X, idx, D, bandwidth, eps, lower, upper, constrained, Xout):
-    """Post-regularisation (Musso et al. 2001): Xout = X[idx] + bandwidth * D eps.
+@njit(nogil=True)
+def systematic_indices(w, u, idx):
+    """Systematic resampling by one merge pass: idx[k] = first i with cumsum(w)[i] > (k+u)/N
+    (the same rule as ``numpy.searchsorted(cumsum, points, side="right")``)."""
+    n = w.shape[0]
+    c = w[0]
+    i = 0
+    for k in range(n):
+        pt = (k + u) / n
+        while c <= pt and i < n - 1:
+            i += 1
+            c += w[i]
+        idx[k] = i
+
+
+@njit(nogil=True)
+def regularise(XT, idx, D, bandwidth, epsT, lower, upper, constrained, XoutT):
+    """Post-regularisation (Musso et al. 2001): x_p = X[idx_p] + bandwidth * D eps_p.
 
     ``D`` is a lower Cholesky factor of the pre-resampling covariance.  A jittered particle
-    that leaves C (constrained filters) keeps its un-jittered value.
+    that leaves C (constrained filters) keeps its un-jittered value.  SoA arrays (6, N).
     """
+    lower, upper = _effective_bounds(lower, upper, constrained)
     n = idx.shape[0]
+    ok = np.ones(n, np.bool_)
+    for i in range(6):
+        lo = lower[i]
+        hi = upper[i]
+        src = XT[i]
+        dst = XoutT[i]
+        for p in range(n):
+            dst[p] = src[idx[p]]
+        for k in range(i + 1):
+            c = bandwidth * D[i, k]
+            ek = epsT[k]
+            for p in range(n):
+                dst[p] += c * ek[p]
+        if i == 0 or i == 3:
+            for p in range(n):
+                dst[p] = _wrap(dst[p])
+        for p in range(n):
+            v = dst[p]
+            ok[p] = ok[p] & (v >= lo) & (v <= hi)
     for p in range(n):
-        a = idx[p]
-        inside = True
-        for i in range(6):
-            s = 0.0
-            for k in range(i + 1):
-                s += D[i, k] * eps[p, k]
-            v = X[a, i] + bandwidth * s
-            if i == 0 or i == 3:
-                v = _wrap(v)
-            Xout[p, i] = v
-            if constrained and (v < lower[i] or v > upper[i]):
-                inside = False
-        if not inside:
+        if not ok[p]:
             for i in range(6):
-                Xout[p, i] = X[a, i]
+                XoutT[i, p] = XT[i, idx[p]]
+
+
+#: the angle wrap, for the layout-specialised kernels of :mod:`limbkin.estimators.codegen`
+wrap_scalar = _wrap

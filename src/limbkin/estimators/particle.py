@@ -24,9 +24,10 @@ the ESS is low, then report the mean (eq. 15) and covariance (eq. 17) of the par
 cloud after that step, ESS, whether it resampled, and log p(z_t | z_{0:t-1}) estimated as
 log sum_i w_{t-1}^i * incremental weight_i.
 
-Randomness: one ``numpy.random.Generator(SFC64(seed))`` per filter, consumed in a fixed
-order (initial draws; then per step N x 6 normals for the proposal, and on resampling the
-scheme's uniforms and N x 6 normals for the kernel).  Same seed, same output.
+Randomness: one counter-based stream per filter (:mod:`limbkin.estimators.random`),
+consumed in a fixed order (initial draws; then per step N x 6 normals for the proposal, and
+on resampling the scheme's uniforms and N x 6 normals for the kernel).  Same seed, same
+output, whatever the backend or the number of threads.
 
 If every weight vanishes (no particle is compatible with the observation and C), the
 filter keeps its propagated particles (projected into C when constrained) with uniform
@@ -45,6 +46,7 @@ from ..model.limb import LimbModel
 from . import reference as ref
 from . import resampling
 from .base import OnlineFilter
+from .random import CounterRNG
 from .init import initial_particles, weighted_moments
 from .results import Estimate
 
@@ -97,16 +99,18 @@ class ParticleFilter(OnlineFilter):
         self.method = method or {("ekf", True): "c-erpf", ("ekf", False): "erpf",
                                  ("transition", True): "bootstrap",
                                  ("transition", False): "bootstrap-unconstrained"}[(proposal, constrained)]
-        self.rng = np.random.Generator(np.random.SFC64(seed))
-        self.X = None
+        self.rng = CounterRNG(seed, backend)
+        self.X = None       # (N, 6), Fortran order: X.T is the kernels' (6, N) SoA view
         self.logw = None
-        self._Xbuf = np.empty((self.N, 6))
+        self._Xbuf = np.empty((self.N, 6), order="F")
         self._lwbuf = np.empty(self.N)
+        self._full_terms = None
         if backend == "numba":
-            from . import kernels  # compiled lazily (cached on disk)
+            from . import codegen, kernels  # compiled on first use, cached on disk
 
             self._k = kernels
-            self._kind, self._seg, self._dist = model.sensor_table()
+            self._gen = codegen.kernels_for(model.structure)
+            self._dist = model.sensor_table()[2]
         self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and backend == "numba") else None
 
     @property
@@ -116,56 +120,76 @@ class ParticleFilter(OnlineFilter):
     @property
     def particles(self):
         """Current particles (N, 6) and normalised log-weights (N,) (copies)."""
-        return self.X.copy(), self.logw.copy()
+        return np.ascontiguousarray(self.X), self.logw.copy()
 
     # ---- steps ---------------------------------------------------------------------
     def _initialise(self, z, time):
-        self.X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
-                                                  self.constrained)
+        X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
+                                             self.constrained)
+        self.X = np.asfortranarray(X)
         ess = 1.0 / float(np.sum(np.exp(2.0 * self.logw)))
         return self._finish(time, z, ess, ll, False)
 
-    def _advance(self, z, dt, time):
-        m = self.model
+    def _obs_terms(self, z):
+        """(z with missing set to 0, R^-1 with missing set to 0, constant of the log weight)."""
         mask = np.isfinite(z)
-        zz = np.where(mask, z, 0.0)
+        full = bool(mask.all())
+        if full and self._full_terms is not None:
+            return z, *self._full_terms
+        m = self.model
         R = m.R_diag
         rinv = np.where(mask, 1.0 / R, 0.0)
         lognorm = -0.5 * float(np.sum(np.log(R[mask]) + LOG2PI))
         if self.proposal == "ekf":
             lognorm -= 0.5 * float(np.sum(np.log(m.Q_diag) + LOG2PI))
-        eps = self.rng.standard_normal((self.N, 6))
+        if full:
+            self._full_terms = (rinv, lognorm)
+            return z, rinv, lognorm
+        return np.where(mask, z, 0.0), rinv, lognorm
+
+    def _advance(self, z, dt, time):
+        m = self.model
+        zz, rinv, lognorm = self._obs_terms(z)
+        epsT = self.rng.normals_soa(self.N)   # (6, N)
         moments = None
         if self.backend == "numpy":
             fn = ref.propagate_ekf if self.proposal == "ekf" else ref.propagate_bootstrap
-            Xn, lw = fn(m, self.X, self.logw, zz, rinv, lognorm, dt, self.constrained, eps)
+            Xn, lw = fn(m, self.X, self.logw, zz, rinv, lognorm, dt, self.constrained, epsT.T)
             lw, lse, ess = ref.normalise_moments(lw)
         else:
             Xn, lw = self._Xbuf, self._lwbuf
-            self._propagate_numba(zz, rinv, lognorm, dt, eps, Xn, lw)
+            self._propagate_numba(zz, rinv, lognorm, dt, epsT, Xn, lw)
             moments = (np.empty(6), np.empty((6, 6)))
-            lse, ess = self._k.normalise_moments(lw, Xn, *moments)
+            lse, ess = self._k.normalise_moments(lw, Xn.T, *moments)
             self._Xbuf, self._lwbuf = self.X, self.logw  # recycle the old cloud's memory
         if lse == -np.inf:  # every weight vanished
-            Xn = m.project(Xn) if self.constrained else Xn.copy()
+            Xn = np.asfortranarray(m.project(Xn) if self.constrained else Xn)
             lw = np.full(self.N, -math.log(self.N))
             ess, moments = float(self.N), None
         self.X, self.logw = Xn, lw
         return self._finish(time, z, ess, lse, lse == -np.inf, moments)
 
-    def _propagate_numba(self, zz, rinv, lognorm, dt, eps, Xout, lwout):
+    def _propagate_numba(self, zz, rinv, lognorm, dt, epsT, Xout, lwout):
         m = self.model
-        fn = self._k.propagate_ekf if self.proposal == "ekf" else self._k.propagate_bootstrap
-        args = (self.X, self.logw, zz, rinv, lognorm, dt, m.Q_diag, m.lower_bound, m.upper_bound,
-                self.constrained, self._kind, self._seg, self._dist, m.upper_length, m.gravity,
-                eps, Xout, lwout)
+        fn = self._gen.propagate_ekf if self.proposal == "ekf" else self._gen.propagate_bootstrap
+        args = (self.X.T, self.logw, zz, rinv, lognorm, dt, m.Q_diag, m.lower_bound, m.upper_bound,
+                self.constrained, self._dist, m.upper_length, m.gravity, epsT, Xout.T, lwout)
         if self._pool is None:
             fn(*args, 0, self.N)
         else:
-            edges = np.linspace(0, self.N, self.threads + 1).astype(int)
+            B = self._gen.BLOCK
+            edges = (np.linspace(0, self.N // B, self.threads + 1).astype(int) * B)
+            edges[-1] = self.N
             futs = [self._pool.submit(fn, *args, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
             for f in futs:
                 f.result()
+
+    def _resample_indices(self, w):
+        if self.backend == "numba" and self.resampling_scheme == "systematic":
+            idx = np.empty(self.N, np.int64)
+            self._k.systematic_indices(w, self.rng.random(), idx)
+            return idx
+        return self.resample_fn(w, self.rng)
 
     def _finish(self, time, z, ess, ll, collapsed, moments=None) -> Estimate:
         """Resample if needed (step 4 of Table 1), then estimate (steps 5-6).
@@ -178,18 +202,19 @@ class ParticleFilter(OnlineFilter):
         if resampled:
             mean, cov = moments
             w = np.exp(self.logw)
-            idx = self.resample_fn(w / w.sum(), self.rng)
+            idx = self._resample_indices(w / w.sum())
             if self.regularise:
                 D = _kernel_factor(cov)
-                eps = self.rng.standard_normal((self.N, 6))
+                epsT = self.rng.normals_soa(self.N)
                 lo, hi = self.model.lower_bound, self.model.upper_bound
                 if self.backend == "numpy":
-                    X = ref.regularise(self.X, idx, D, self.bandwidth, eps, lo, hi, self.constrained)
+                    X = ref.regularise(self.X, idx, D, self.bandwidth, epsT.T, lo, hi, self.constrained)
                 else:
-                    X = np.empty_like(self.X)
-                    self._k.regularise(self.X, idx, D, self.bandwidth, eps, lo, hi, self.constrained, X)
+                    X = np.empty((self.N, 6), order="F")
+                    self._k.regularise(self.X.T, idx, D, self.bandwidth, epsT, lo, hi,
+                                       self.constrained, X.T)
             else:
-                X = self.X[idx]
+                X = np.asfortranarray(self.X[idx])
             self.X = X
             self.logw = np.full(self.N, -math.log(self.N))
             moments = self._moments()
@@ -203,7 +228,7 @@ class ParticleFilter(OnlineFilter):
             return weighted_moments(self.X, self.logw)
         mean, cov = np.empty(6), np.empty((6, 6))
         lw = self.logw.copy()
-        self._k.normalise_moments(lw, self.X, mean, cov)
+        self._k.normalise_moments(lw, self.X.T, mean, cov)
         return mean, cov
 
 

@@ -164,6 +164,13 @@ class LimbModel:
         d = [s.distance for s in self.sensors if s.segment == "forearm"]
         return max(d + [0.25])
 
+    @property
+    def structure(self) -> tuple:
+        """((kind, segment), ...) per sensor: what a compiled kernel is specialised on
+        (kind 0 accelerometer / 1 gyroscope, segment 1 / 2)."""
+        kind, seg, _ = self.sensor_table()
+        return tuple(zip(kind.tolist(), seg.tolist()))
+
     def sensor_table(self):
         """Arrays for compiled kernels: kind (0 acc, 1 gyro), segment (1, 2), distance."""
         if "table" not in self._cache:

@@ -1,0 +1,270 @@
+"""Layout-specialised particle kernels, generated as Python source and compiled by numba.
+
+Why: the per-particle work of C-ERPF (eqs. 16-19) is a few hundred floating-point
+operations on a 6-vector and a 6 x 6 matrix.  Written generically (loops over sensors and
+matrix entries) it is dominated by loop overhead and memory traffic; written out as
+straight-line code *for one sensor layout* (which entries of H are structurally zero, which
+are constant) inside a single loop over particles, every intermediate stays in registers
+and LLVM vectorises across particles (AVX2 / AVX-512).
+
+How: :func:`kernel_source` writes the module text for a layout *structure* -- the tuple of
+(sensor kind, segment) -- while geometry, noise, bounds, Q and time step stay run-time
+arguments, so one compiled kernel serves every layout of that structure.  The text is saved
+under the cache folder (``$LIMBKIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/limbkin``, else
+``~/.cache/limbkin``), named by a hash of the structure and of this generator's and
+``fastmath``'s source, and imported from there; numba caches the machine code next to it,
+so each structure compiles once per machine (a few seconds) and later runs start warm.
+
+Entry points of a generated module (same arguments as the reference's, structure of arrays)::
+
+    propagate_ekf(XT, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,
+                  dist, L, g, epsT, XoutT, logw_out, start, stop)
+    propagate_bootstrap(...same...)
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import threading
+from pathlib import Path
+
+BLOCK = 256
+_lock = threading.Lock()
+_modules: dict = {}
+
+
+# ---- symbolic rows of h and H ----------------------------------------------------------
+def _sensor_rows(kind: int, seg: int, s: int, at: str):
+    """For sensor s: list of (h expression, [6 H expressions or None]) for its channels.
+
+    ``at`` prefixes the trig / state names: 'p' (prediction) or 'x' (sample).  Names used:
+    {at}0..{at}5 state, {at}c1 {at}s1 {at}c2 {at}s2 {at}ct {at}st trig, {at}om = w1 + w2,
+    {at}w2 = w1^2, {at}jx {at}jy joint acceleration (eq. 5); l{s} the sensor's distance.
+    """
+    a = at
+    if kind == 1:  # gyroscope, eq. (11)
+        if seg == 2:
+            return [(f"({a}1 + {a}4)", [None, "1.0", None, None, "1.0", None])]
+        return [(f"{a}1", [None, "1.0", None, None, None, None])]
+    if seg == 1:  # eq. (3)
+        return [(f"(-l{s} * {a}w2 - g * {a}c1)", [f"(g * {a}s1)", f"(-2.0 * l{s} * {a}1)", None, None, None, None]),
+                (f"(l{s} * {a}2 + g * {a}s1)", [f"(g * {a}c1)", None, f"l{s}", None, None, None])]
+    return [  # eqs. (4)-(5)
+        (f"({a}jx - l{s} * {a}om * {a}om - g * {a}ct)",
+         [f"(g * {a}st)", f"(-2.0 * L * {a}1 * {a}c2 - 2.0 * l{s} * {a}om)", f"(L * {a}s2)",
+          f"({a}jy + g * {a}st)", f"(-2.0 * l{s} * {a}om)", None]),
+        (f"({a}jy + l{s} * ({a}2 + {a}5) + g * {a}st)",
+         [f"(g * {a}ct)", f"(2.0 * L * {a}1 * {a}s2)", f"(L * {a}c2 + l{s})",
+          f"(-{a}jx + g * {a}ct)", None, f"l{s}"]),
+    ]
+
+
+def _trig_lines(a: str, ind: str):
+    return [f"{ind}{a}s1, {a}c1 = sincos({a}0)",
+            f"{ind}{a}s2, {a}c2 = sincos({a}3)",
+            f"{ind}{a}ct = {a}c1 * {a}c2 - {a}s1 * {a}s2",
+            f"{ind}{a}st = {a}s1 * {a}c2 + {a}c1 * {a}s2",
+            f"{ind}{a}om = {a}1 + {a}4",
+            f"{ind}{a}w2 = {a}1 * {a}1",
+            f"{ind}{a}jx = -L * {a}w2 * {a}c2 + L * {a}2 * {a}s2",
+            f"{ind}{a}jy = L * {a}w2 * {a}s2 + L * {a}2 * {a}c2"]
+
+
+def _header(structure, ekf: bool):
+    name = "propagate_ekf" if ekf else "propagate_bootstrap"
+    L = [f"@njit(nogil=True)",
+         f"def {name}(XT, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,",
+         f"        dist, L, g, epsT, XoutT, logw_out, start, stop):",
+         f'    """{"C-ERPF / ERPF" if ekf else "Bootstrap"} step for particles [start, stop) '
+         f'(layout {structure})."""',
+         "    half = 0.5 * dt * dt",
+         "    B = BLOCK",
+         "    det = np.empty(B)",
+         "    ldet = np.empty(B)",
+         "    acc = np.empty(B)"]
+    for k in range(6):
+        L += [f"    q{k} = q[{k}]", f"    iq{k} = 1.0 / q[{k}]", f"    sq{k} = math.sqrt(q[{k}])",
+              f"    lo{k} = lower[{k}] if constrained else NEG_INF",
+              f"    hi{k} = upper[{k}] if constrained else POS_INF"]
+    nsens = len(structure)
+    for s in range(nsens):
+        L.append(f"    l{s} = dist[{s}]")
+    m = sum(1 if k == 1 else 2 for k, _ in structure)
+    for r in range(m):
+        L += [f"    w{r} = rinv[{r}]", f"    z{r} = z[{r}]"]
+    L += ["    for b0 in range(start, stop, B):",
+          "        nb = min(B, stop - b0)"]
+    for k in range(6):
+        L += [f"        xr{k} = XT[{k}, b0:b0 + nb]", f"        er{k} = epsT[{k}, b0:b0 + nb]",
+              f"        or{k} = XoutT[{k}, b0:b0 + nb]"]
+    L += ["        lwi = logw[b0:b0 + nb]", "        lwo = logw_out[b0:b0 + nb]",
+          "        for j in range(nb):"]
+    ind = " " * 12
+    # predict, eqs. (7)-(8)
+    for k in (0, 3):
+        L += [f"{ind}p{k} = wrap(xr{k}[j] + dt * xr{k + 1}[j] + half * xr{k + 2}[j])",
+              f"{ind}p{k + 1} = xr{k + 1}[j] + dt * xr{k + 2}[j]",
+              f"{ind}p{k + 2} = xr{k + 2}[j]"]
+    return L, ind, m
+
+
+def _rows(structure, at):
+    rows = []
+    for s, (kind, seg) in enumerate(structure):
+        rows += _sensor_rows(kind, seg, s, at)
+    return rows
+
+
+def _likelihood_tail(structure, ind, L):
+    """Observe at the sample x, add the log-likelihood, store."""
+    L += _trig_lines("x", ind)
+    rows = _rows(structure, "x")
+    terms = []
+    for r, (hexpr, _) in enumerate(rows):
+        L.append(f"{ind}r{r} = z{r} - {hexpr}")
+        terms.append(f"w{r} * r{r} * r{r}")
+    L.append(f"{ind}ll = -0.5 * (" + " + ".join(terms) + ")")
+    for k in range(6):
+        L.append(f"{ind}or{k}[j] = x{k}")
+
+
+def _ekf_body(structure, L, ind):
+    rows = _rows(structure, "p")
+    L += _trig_lines("p", ind)
+    for r, (hexpr, H) in enumerate(rows):
+        L.append(f"{ind}e{r} = w{r} * (z{r} - {hexpr})")
+        for i, hv in enumerate(H):
+            if hv is not None:
+                L.append(f"{ind}H{r}_{i} = {hv}")
+    # Lambda = Q^-1 + H^T R^-1 H and b = H^T R^-1 (z - h), eq. (18)-(19)
+    for i in range(6):
+        for k in range(i + 1):
+            terms = [f"w{r} * H{r}_{i} * H{r}_{k}" for r, (_, H) in enumerate(rows)
+                     if H[i] is not None and H[k] is not None]
+            base = [f"iq{i}"] if i == k else []
+            L.append(f"{ind}c{i}{k} = " + (" + ".join(base + terms) if base + terms else "0.0"))
+        bt = [f"H{r}_{i} * e{r}" for r, (_, H) in enumerate(rows) if H[i] is not None]
+        L.append(f"{ind}b{i} = " + (" + ".join(bt) if bt else "0.0"))
+    # Cholesky Lambda = C C^T
+    for c in range(6):
+        s = " - ".join([f"c{c}{c}"] + [f"c{c}{k} * c{c}{k}" for k in range(c)])
+        L.append(f"{ind}c{c}{c} = math.sqrt({s})")
+        L.append(f"{ind}v{c} = 1.0 / c{c}{c}")
+        for i in range(c + 1, 6):
+            s = " - ".join([f"c{i}{c}"] + [f"c{i}{k} * c{c}{k}" for k in range(c)])
+            L.append(f"{ind}c{i}{c} = ({s}) * v{c}")
+    for i in range(6):  # C y = b
+        s = " - ".join([f"b{i}"] + [f"c{i}{k} * y{k}" for k in range(i)])
+        L.append(f"{ind}y{i} = ({s}) * v{i}")
+    for i in reversed(range(6)):  # C^T d = y
+        s = " - ".join([f"y{i}"] + [f"c{k}{i} * d{k}" for k in range(i + 1, 6)])
+        L.append(f"{ind}d{i} = ({s}) * v{i}")
+    for i in range(6):
+        L.append(f"{ind}n{i} = er{i}[j]")
+    for i in reversed(range(6)):  # C^T u = eps
+        s = " - ".join([f"n{i}"] + [f"c{k}{i} * u{k}" for k in range(i + 1, 6)])
+        L.append(f"{ind}u{i} = ({s}) * v{i}")
+    for i in range(6):
+        L += [f"{ind}m{i} = p{i} + d{i}",
+              f"{ind}m{i} = lo{i} if m{i} < lo{i} else m{i}",
+              f"{ind}m{i} = hi{i} if m{i} > hi{i} else m{i}",
+              f"{ind}x{i} = m{i} + u{i}"]
+    L += [f"{ind}x0 = wrap(x0)", f"{ind}x3 = wrap(x3)"]
+    _transition(L, ind)
+    _likelihood_tail(structure, ind, L)
+    L.append(f"{ind}det[j] = " + " * ".join(f"c{i}{i}" for i in range(6)))
+    esq = " + ".join(f"n{i} * n{i}" for i in range(6))
+    L.append(f"{ind}acc[j] = lwi[j] + lognorm + ll + lf + 0.5 * ({esq}) + THREE_LOG2PI")
+    L += ["        log_array(det, ldet, nb)",
+          "        for j in range(nb):",
+          "            v = acc[j] - ldet[j]",
+          "            lwo[j] = NEG_INF if v != v else v"]
+
+
+def _transition(L, ind):
+    """lf = log f(x | x_{t-1}) of eq. (9) without its constant; -inf outside the box."""
+    L += [f"{ind}t0 = wrap(x0 - p0)", f"{ind}t3 = wrap(x3 - p3)"]
+    for k in (1, 2, 4, 5):
+        L.append(f"{ind}t{k} = x{k} - p{k}")
+    L.append(f"{ind}lf = -0.5 * (" + " + ".join(f"t{k} * t{k} * iq{k}" for k in range(6)) + ")")
+    out = " | ".join(f"(x{k} < lo{k}) | (x{k} > hi{k})" for k in range(6))
+    L.append(f"{ind}lf = NEG_INF if ({out}) else lf")
+
+
+def _bootstrap_body(structure, L, ind):
+    for k in range(6):
+        L.append(f"{ind}x{k} = p{k} + sq{k} * er{k}[j]")
+    L += [f"{ind}x0 = wrap(x0)", f"{ind}x3 = wrap(x3)"]
+    out = " | ".join(f"(x{k} < lo{k}) | (x{k} > hi{k})" for k in range(6))
+    L.append(f"{ind}inside = not ({out})")
+    _likelihood_tail(structure, ind, L)
+    L += [f"{ind}v = lwi[j] + lognorm + ll",
+          f"{ind}v = v if inside else NEG_INF",
+          f"{ind}lwo[j] = NEG_INF if v != v else v"]
+
+
+def kernel_source(structure) -> str:
+    structure = tuple((int(k), int(s)) for k, s in structure)
+    out = ['"""GENERATED by limbkin.estimators.codegen for the sensor layout structure',
+           f"{structure} ((kind: 0 accelerometer, 1 gyroscope), (segment 1 or 2)).",
+           'Do not edit: the cache key changes with the generator."""',
+           "import math", "", "import numpy as np", "",
+           "from limbkin.estimators.fastmath import log_array, njit, sincos",
+           "from limbkin.estimators.kernels import wrap_scalar as wrap", "",
+           f"BLOCK = {BLOCK}", "NEG_INF = -np.inf", "POS_INF = np.inf",
+           "THREE_LOG2PI = 3.0 * math.log(2.0 * math.pi)", "", ""]
+    for ekf in (True, False):
+        L, ind, _ = _header(structure, ekf)
+        (_ekf_body if ekf else _bootstrap_body)(structure, L, ind)
+        out += L + ["", ""]
+    return "\n".join(out)
+
+
+def cache_dir() -> Path:
+    d = os.environ.get("LIMBKIN_CACHE_DIR")
+    if d:
+        return Path(d)
+    base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache")
+    return Path(base) / "limbkin"
+
+
+def _source_stamp() -> str:
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in ("codegen.py", "fastmath.py", "kernels.py"):
+        h.update((here / name).read_bytes())
+    return h.hexdigest()[:12]
+
+
+def kernels_for(structure):
+    """The compiled module for a layout structure (generated, written and imported once)."""
+    structure = tuple((int(k), int(s)) for k, s in structure)
+    with _lock:
+        mod = _modules.get(structure)
+        if mod is not None:
+            return mod
+        text = kernel_source(structure)
+        key = hashlib.sha256((text + _source_stamp()).encode()).hexdigest()[:16]
+        name = f"limbkin_kernels_{key}"
+        folder = cache_dir()
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / f"{name}.py"
+            if not path.exists() or path.read_text() != text:
+                tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_text(text)
+                os.replace(tmp, path)
+        except OSError:  # read-only home: a private temporary folder (compiles every run)
+            import tempfile
+
+            folder = Path(tempfile.mkdtemp(prefix="limbkin-kernels-"))
+            path = folder / f"{name}.py"
+            path.write_text(text)
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+        _modules[structure] = mod
+        return mod
