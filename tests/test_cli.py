@@ -15,7 +15,7 @@ def run(*args):
 
 def test_simulate_estimate_evaluate_plot(tmp_path):
     rec, truth, est, fig = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv", "fig.png"))
-    assert main(["simulate", "--layout", "I2A", "--seed", "1", "--duration", "12", "-o", str(rec),
+    assert main(["simulate", "--layout", "I2A", "--seed", "1", "--duration", "30", "-o", str(rec),
                  "--truth", str(truth)]) == 0
     assert main(["estimate", str(rec), "--layout", "I2A", "--method", "c-erpf", "--particles", "400",
                  "-o", str(est)]) == 0

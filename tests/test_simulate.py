@@ -50,3 +50,11 @@ def test_velocities_are_the_derivatives_of_the_angles():
         d = np.gradient(rec.truth[:, k], rec.time)
         # low-passed derivative: close to the raw one except at the sharpest turns
         assert np.median(np.abs(d - rec.truth[:, k + 1])) < 0.05
+
+
+@pytest.mark.parametrize("duration", [1.0, 2.0, 5.0, 10.0, 17.0, 30.0])
+def test_short_recordings_stay_inside_C_too(duration):
+    m = LimbModel.preset("I2A")
+    for seed in range(3):
+        rec = simulate(m, duration, 50.0, seed)
+        assert m.in_bounds(rec.truth).all(), (duration, seed)

@@ -3,8 +3,8 @@
 ``simulate(model, duration, rate, seed)`` returns a :class:`Recording` of noisy sensor
 readings and the true states.  The motion depends on the seed only (not on the layout), so
 the same seed gives the same arm movement seen through every sensor configuration, as in
-the paper's comparison; recordings shorter than about 25 s have blocks too short for
-every movement to fit (those blocks hold the rest posture).  The sensor noise stream is separate (both from
+the paper's comparison; short recordings hold only the protocol's first blocks (see
+:mod:`limbkin.simulate.motion`).  The sensor noise stream is separate (both from
 ``numpy.random.SeedSequence(seed)``).
 """
 from __future__ import annotations

@@ -6,6 +6,9 @@ recording.  Inside a block the limb leaves a rest posture for a target posture a
 back, again and again, along minimum-jerk profiles (Flash & Hogan 1985), with short pauses;
 a slow postural sway (a few sinusoids of 0.2-0.8 Hz, about 0.02 rad) is added on top.
 
+Recordings shorter than 18 s hold only the first ``duration // 2`` blocks (at least one),
+so that every block lasts at least 2 s and its movements stay within human ranges.
+
 Speeds (duration of one movement, out or back; each draw varies by +-15 %):
 
 ============ ====== ============= ==========
@@ -33,6 +36,7 @@ SPEEDS = ("slow", "intermediate", "very fast")
 MOTIONS = ("forearm only", "straight arm", "reaching")
 _T = {"forearm only": (1.4, 0.8, 0.4), "straight arm": (1.6, 0.9, 0.55), "reaching": (1.6, 0.9, 0.55)}
 LOWPASS_HZ = 8.0
+MIN_BLOCK_S = 2.0
 
 
 def _minjerk(s):
@@ -58,6 +62,9 @@ def protocol_angles(duration: float, rate: float, rng: np.random.Generator):
     t = np.arange(n) / rate
     phi = np.zeros((n, 2))
     blocks = [(m, k) for m in MOTIONS for k in range(3)]
+    # blocks shorter than MIN_BLOCK_S cannot move within human ranges: short recordings
+    # hold only the first blocks of the protocol
+    blocks = blocks[:max(1, min(len(blocks), int(duration // MIN_BLOCK_S)))]
     edges = np.linspace(0.0, duration, len(blocks) + 1)
     prev_rest = None
     for (motion, k), t0, t1 in zip(blocks, edges[:-1], edges[1:]):
@@ -65,12 +72,13 @@ def protocol_angles(duration: float, rate: float, rng: np.random.Generator):
         sel = (t >= t0) & (t < t1)
         tt = t[sel] - t0
         seg = np.tile(rest, (tt.size, 1))
-        # transition from the previous block's rest posture during the first 0.8 s
-        if prev_rest is not None:
-            s = _minjerk(tt / 0.8)[:, None]
-            seg = prev_rest + (rest - prev_rest) * s
-        tc = 0.9  # movements start after the transition
         span = t1 - t0
+        # transition from the previous block's rest posture (at rest at both ends)
+        t_tr = min(0.8, 0.45 * span)
+        if prev_rest is not None:
+            s = _minjerk(tt / t_tr)[:, None]
+            seg = prev_rest + (rest - prev_rest) * s
+        tc = t_tr + 0.1  # movements start after the transition
         while True:
             T = _T[motion][k] * rng.uniform(0.85, 1.15)
             pause = rng.uniform(0.15, 0.5)
