@@ -253,3 +253,14 @@ def test_bad_options_are_input_errors():
         make_filter("ukf", m)
     with pytest.raises(InputError, match="particles"):
         ParticleFilter(m, 1)
+
+
+def test_compiled_kernel_factor_matches_numpy():
+    from limbkin.estimators.particle import _kernel_factor
+
+    rng = np.random.default_rng(4)
+    for cov in (np.cov(rng.normal(size=(6, 50))), np.diag([1.0, 2.0, 0.0, 3.0, 1e-20, 4.0]),
+                -np.eye(6)):
+        D = np.empty((6, 6))
+        kernels.kernel_factor(cov, D)
+        np.testing.assert_allclose(D, _kernel_factor(cov), rtol=1e-10, atol=1e-14)

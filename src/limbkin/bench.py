@@ -6,7 +6,8 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
    for one 50 Hz wearer, peak memory of the filter (``tracemalloc``: NumPy allocations), for
    the compiled path and for the vectorised NumPy reference, with the speed-up ratio;
 2. how many 3000-particle wearers the whole machine follows in real time (all cores, one
-   filter per wearer, :func:`limbkin.batch.run_batch`);
+   filter per wearer, :func:`limbkin.batch.run_batch`; the time includes starting the
+   worker processes);
 3. the online step at 3000 particles: median and 99th percentile of the time to feed one
    sample;
 4. EKF samples per second.
@@ -69,9 +70,9 @@ def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
     workers = workers or os.cpu_count() or 1
     k = 2 * workers
     recs = [simulate(model, duration, RATE, seed=100 + i) for i in range(k)]
-    # warm
-    run_batch([(model, r.time[:5], r.Z[:5]) for r in recs[:workers]], "c-erpf",
-              n_particles=n_particles, workers=workers)
+    # the workers are forked from this (warm) process, so they start with compiled kernels
+    run_batch([(model, r.time[:5], r.Z[:5]) for r in recs[:1]], "c-erpf", n_particles=n_particles,
+              workers=1)
     t0 = time.perf_counter()
     run_batch([(model, r.time, r.Z) for r in recs], "c-erpf", n_particles=n_particles,
               workers=workers)

@@ -158,6 +158,34 @@ def normalise_moments(logw, XT, mean, cov):
 
 
 @njit(nogil=True)
+def kernel_factor(cov, D):
+    """Lower Cholesky factor D of cov + jitter I (jitter = 1e-12 x mean variance); falls
+    back to the square roots of the diagonal if cov is not positive definite.  6 x 6."""
+    jit = 1e-12 * max((cov[0, 0] + cov[1, 1] + cov[2, 2] + cov[3, 3] + cov[4, 4] + cov[5, 5]) / 6.0,
+                      1e-300)
+    for i in range(6):
+        for j in range(6):
+            D[i, j] = 0.0
+    for c in range(6):
+        s = cov[c, c] + jit
+        for k in range(c):
+            s -= D[c, k] * D[c, k]
+        if not s > 0.0:
+            for i in range(6):
+                for j in range(6):
+                    D[i, j] = math.sqrt(max(cov[i, i], 0.0)) if i == j else 0.0
+            return False
+        d = math.sqrt(s)
+        D[c, c] = d
+        for i in range(c + 1, 6):
+            s = cov[i, c]
+            for k in range(c):
+                s -= D[i, k] * D[c, k]
+            D[i, c] = s / d
+    return True
+
+
+@njit(nogil=True)
 def systematic_indices(w, u, idx):
     """Systematic resampling by one merge pass: idx[k] = first i with cumsum(w)[i] > (k+u)/N
     (the same rule as ``numpy.searchsorted(cumsum, points, side="right")``)."""

@@ -105,6 +105,7 @@ class ParticleFilter(OnlineFilter):
         self._Xbuf = np.empty((self.N, 6), order="F")
         self._lwbuf = np.empty(self.N)
         self._full_terms = None
+        self._last_full = False
         if backend == "numba":
             from . import codegen, kernels  # compiled on first use, cached on disk
 
@@ -124,6 +125,7 @@ class ParticleFilter(OnlineFilter):
 
     # ---- steps ---------------------------------------------------------------------
     def _initialise(self, z, time):
+        self._last_full = False
         X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
                                              self.constrained)
         self.X = np.asfortranarray(X)
@@ -134,6 +136,7 @@ class ParticleFilter(OnlineFilter):
         """(z with missing set to 0, R^-1 with missing set to 0, constant of the log weight)."""
         mask = np.isfinite(z)
         full = bool(mask.all())
+        self._last_full = full
         if full and self._full_terms is not None:
             return z, *self._full_terms
         m = self.model
@@ -204,7 +207,11 @@ class ParticleFilter(OnlineFilter):
             w = np.exp(self.logw)
             idx = self._resample_indices(w / w.sum())
             if self.regularise:
-                D = _kernel_factor(cov)
+                if self.backend == "numpy":
+                    D = _kernel_factor(cov)
+                else:
+                    D = np.empty((6, 6))
+                    self._k.kernel_factor(cov, D)
                 epsT = self.rng.normals_soa(self.N)
                 lo, hi = self.model.lower_bound, self.model.upper_bound
                 if self.backend == "numpy":
@@ -220,8 +227,11 @@ class ParticleFilter(OnlineFilter):
             moments = self._moments()
         mean, cov = moments
         return Estimate(time, mean, cov, ess=float(ess), resampled=bool(resampled),
-                        loglik=float(ll), n_missing=int(np.sum(~np.isfinite(z))),
+                        loglik=float(ll), n_missing=self._n_missing(z),
                         collapsed=bool(collapsed))
+
+    def _n_missing(self, z):
+        return 0 if self._last_full else int(np.sum(~np.isfinite(z)))
 
     def _moments(self):
         if self.backend == "numpy":

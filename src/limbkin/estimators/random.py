@@ -55,6 +55,19 @@ def normals_numpy(key: int, pos: int, n: int) -> np.ndarray:
     return out
 
 
+def _py_uniforms(key: int, pos: int, n: int) -> list:
+    """The same uniforms as :func:`uniforms_numpy`, in exact Python integer arithmetic."""
+    m1, m2 = int(_M1), int(_M2)
+    out = []
+    for i in range(n):
+        z = (key + (pos + i) * GAMMA) & _MASK
+        z = ((z ^ (z >> 30)) * m1) & _MASK
+        z = ((z ^ (z >> 27)) * m2) & _MASK
+        z ^= z >> 31
+        out.append((z >> 11) * fastmath.INV_2_53)
+    return out
+
+
 def uniforms_numpy(key: int, pos: int, n: int) -> np.ndarray:
     return (_stream(key, pos, n) >> np.uint64(11)).astype(float) * fastmath.INV_2_53
 
@@ -95,7 +108,9 @@ class CounterRNG:
     def random(self, size=None):
         k = 1 if size is None else int(np.prod(size))
         p = self._take(k)
-        if self.backend == "numba":
+        if k <= 8:  # a few values (systematic resampling's one uniform): plain Python ints
+            out = np.array(_py_uniforms(self.key, p, k))
+        elif self.backend == "numba":
             out = np.empty(k)
             fastmath.fill_uniforms(np.uint64(self.key), p, out)
         else:

@@ -6,16 +6,16 @@ seed ``seed + r`` (50 s at 50 Hz, sensors of Table 3), seen through every config
 each estimator starts from the prior N(x_0, Q) around the true initial state, particle
 filters with their own seed ``seed + r``; scores are the normalised errors of
 :mod:`limbkin.metrics`, averaged over runs (the spread over runs is reported too), plus
-the +-1 sigma / +-2 sigma coverage.  Runs execute on a thread pool (the compiled kernels
-release the GIL); results do not depend on the number of workers.
+the +-1 sigma / +-2 sigma coverage.  Runs execute on a pool of worker processes; results
+do not depend on the number of workers.
 """
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..batch import process_pool
 from ..estimators import filter, make_filter
 from ..metrics import evaluate
 from ..model import LimbModel
@@ -63,11 +63,15 @@ def reproduce(table: int, runs: int = 10, particles: int = 3000, seed: int = 0,
     rows = table_rows(table, methods)
     jobs = [(label, layout, method, seed + r) for label, layout, method in rows for r in range(runs)]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
-    with ThreadPoolExecutor(workers) as pool:
-        futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend)
-                for _, layout, method, s in jobs]
-        it = futs if progress is None else progress(futs)
-        scores = [f.result() for f in it]
+    if workers == 1:
+        scores = [_one(layout, method, s, duration, rate, particles, backend)
+                  for _, layout, method, s in jobs]
+    else:
+        with process_pool(workers) as pool:
+            futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend)
+                    for _, layout, method, s in jobs]
+            it = futs if progress is None else progress(futs)
+            scores = [f.result() for f in it]
     out = {}
     for label, _, _ in rows:
         runs_ = [s for (lab, *_), s in zip(jobs, scores) if lab == label]

@@ -131,7 +131,9 @@ class LimbModel:
     @property
     def channels(self) -> tuple[str, ...]:
         """Column names of the observation vector, in order."""
-        return tuple(c for s in self.sensors for c in s.channels)
+        if "channels" not in self._cache:
+            self._cache["channels"] = tuple(c for s in self.sensors for c in s.channels)
+        return self._cache["channels"]
 
     @property
     def n_obs(self) -> int:

@@ -1,0 +1,6 @@
+#!/usr/bin/env bash
+# Full benchmark run; output kept in benchmarks/last_run.txt (quoted in the README).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+make -s .venv/.installed
+{ date -u; uname -m; nproc; .venv/bin/limbkin bench; } | tee benchmarks/last_run.txt
