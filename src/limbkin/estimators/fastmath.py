@@ -156,3 +156,9 @@ def fill_uniforms(key, pos, out):
     base = key + np.uint64(pos) * GAMMA
     for i in range(out.shape[0]):
         out[i] = float(_mix(base + np.uint64(i) * GAMMA) >> np.uint64(11)) * INV_2_53
+
+
+@njit(inline="always")
+def uniform_at(key, pos):
+    """The uniform at stream position ``pos`` (as fill_uniforms)."""
+    return float(_mix(key + np.uint64(pos) * GAMMA) >> np.uint64(11)) * INV_2_53

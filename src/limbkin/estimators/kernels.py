@@ -158,6 +158,18 @@ def normalise_moments(logw, XT, mean, cov):
 
 
 @njit(nogil=True)
+def normalised_weights(logw, w):
+    """w = exp(logw) / sum (the resampling weights; the fused step computes the same)."""
+    n = logw.shape[0]
+    exp_array(logw, w, n)
+    s = 0.0
+    for p in range(n):
+        s += w[p]
+    for p in range(n):
+        w[p] /= s
+
+
+@njit(nogil=True)
 def kernel_factor(cov, D):
     """Lower Cholesky factor D of cov + jitter I (jitter = 1e-12 x mean variance); falls
     back to the square roots of the diagonal if cov is not positive definite.  6 x 6."""

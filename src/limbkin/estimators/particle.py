@@ -113,6 +113,14 @@ class ParticleFilter(OnlineFilter):
             self._gen = codegen.kernels_for(model.structure)
             self._dist = model.sensor_table()[2]
         self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and backend == "numba") else None
+        # one compiled call per step where the whole step is in compiled code
+        self._fused = backend == "numba" and self.threads == 1 and resampling_scheme == "systematic"
+        if self._fused:
+            N = self.N
+            self._fb = {"Xn": np.empty((N, 6), order="F"), "Xr": np.empty((N, 6), order="F"),
+                        "lwn": np.empty(N), "eps": np.empty((6, N)), "w": np.empty(N),
+                        "idx": np.empty(N, np.int64), "D": np.empty((6, 6)), "mean": np.empty(6),
+                        "cov": np.empty((6, 6)), "info": np.empty(3)}
 
     @property
     def n_particles(self) -> int:
@@ -153,6 +161,8 @@ class ParticleFilter(OnlineFilter):
     def _advance(self, z, dt, time):
         m = self.model
         zz, rinv, lognorm = self._obs_terms(z)
+        if self._fused:
+            return self._advance_fused(zz, rinv, lognorm, dt, time, z)
         epsT = self.rng.normals_soa(self.N)   # (6, N)
         moments = None
         if self.backend == "numpy":
@@ -171,6 +181,28 @@ class ParticleFilter(OnlineFilter):
             ess, moments = float(self.N), None
         self.X, self.logw = Xn, lw
         return self._finish(time, z, ess, lse, lse == -np.inf, moments)
+
+    def _advance_fused(self, zz, rinv, lognorm, dt, time, z):
+        """The numba path in one compiled call (systematic resampling, one thread)."""
+        m, b = self.model, self._fb
+        info = b["info"]
+        self.rng.pos = self._gen.fused_step(
+            self.proposal == "ekf", self.X.T, self.logw, b["Xn"].T, b["lwn"], b["Xr"].T, b["eps"],
+            zz, rinv, lognorm, dt, m.Q_diag, m.lower_bound, m.upper_bound, self.constrained,
+            self._dist, m.upper_length, m.gravity, np.uint64(self.rng.key), self.rng.pos,
+            self.ess_threshold, self.regularise, self.bandwidth, b["mean"], b["cov"], b["w"],
+            b["idx"], b["D"], info)
+        lse, ess, resampled = float(info[0]), float(info[1]), bool(info[2])
+        if lse == -np.inf:  # every weight vanished: the general path's handling
+            Xn = np.asfortranarray(m.project(b["Xn"]) if self.constrained else b["Xn"].copy())
+            self.X, self.logw = Xn, np.full(self.N, -math.log(self.N))
+            return self._finish(time, z, float(self.N), lse, True, None)
+        new = "Xr" if resampled else "Xn"
+        old_X, old_lw = self.X, self.logw
+        self.X, self.logw = b[new], b["lwn"]
+        b[new], b["lwn"] = old_X, old_lw
+        return Estimate(time, b["mean"].copy(), b["cov"].copy(), ess=ess, resampled=resampled,
+                        loglik=lse, n_missing=self._n_missing(z), collapsed=False)
 
     def _propagate_numba(self, zz, rinv, lognorm, dt, epsT, Xout, lwout):
         m = self.model
@@ -200,12 +232,17 @@ class ParticleFilter(OnlineFilter):
         ``moments``: the weighted mean and covariance of the current cloud, if known.
         """
         resampled = ess < self.ess_threshold * self.N
-        if resampled or moments is None:
+        if moments is None:
             moments = self._moments()
         if resampled:
             mean, cov = moments
-            w = np.exp(self.logw)
-            idx = self._resample_indices(w / w.sum())
+            if self.backend == "numba":
+                w = np.empty(self.N)
+                self._k.normalised_weights(self.logw, w)
+            else:
+                w = np.exp(self.logw)
+                w /= w.sum()
+            idx = self._resample_indices(w)
             if self.regularise:
                 if self.backend == "numpy":
                     D = _kernel_factor(cov)
