@@ -42,17 +42,24 @@ def _steps(flt, rec, n_steps, start=0):
 
 
 def measure_filter(model, rec, n, backend, budget_s, method="c-erpf"):
-    """Particle-steps/s, real-time factor and peak memory (MiB) of one filter."""
+    """Particle-steps/s, real-time factor and peak memory (MiB) of one filter.
+
+    Memory: the peak of NumPy allocations from the filter's construction through its steps
+    (its particle buffers included), without the recording and outside the compiled code's
+    few block-sized scratch arrays.
+    """
+    warm = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
+    warm.step(rec.Z[0], rec.time[0])
+    el, _ = _steps(warm, rec, 5, 1)  # compiled code loaded; how many steps fit the budget
+    n_steps = int(np.clip(budget_s / max(el / 5, 1e-9), 10, len(rec.time) - 20))
+    del warm
+    tracemalloc.start()
     flt = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
     flt.step(rec.Z[0], rec.time[0])
-    _steps(flt, rec, 3, 1)  # warm (compiled code loaded, buffers allocated)
-    # how many steps fit the budget
-    el, _ = _steps(flt, rec, 5, 4)
-    n_steps = int(np.clip(budget_s / max(el / 5, 1e-9), 10, len(rec.time) - 20))
-    tracemalloc.start()
-    el, _ = _steps(flt, rec, n_steps, 9)
+    _steps(flt, rec, min(n_steps, 50), 1)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    del flt
     # timing without tracemalloc's overhead
     flt2 = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
     flt2.step(rec.Z[0], rec.time[0])

@@ -115,6 +115,9 @@ class ParticleFilter(OnlineFilter):
         self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and backend == "numba") else None
         # one compiled call per step where the whole step is in compiled code
         self._fused = backend == "numba" and self.threads == 1 and resampling_scheme == "systematic"
+        self._is_ekf = proposal == "ekf"
+        self._q, self._lo, self._hi = model.Q_diag, model.lower_bound, model.upper_bound
+        self._key64 = np.uint64(self.rng.key)
         if self._fused:
             N = self.N
             self._fb = {"Xn": np.empty((N, 6), order="F"), "Xr": np.empty((N, 6), order="F"),
@@ -187,9 +190,9 @@ class ParticleFilter(OnlineFilter):
         m, b = self.model, self._fb
         info = b["info"]
         self.rng.pos = self._gen.fused_step(
-            self.proposal == "ekf", self.X.T, self.logw, b["Xn"].T, b["lwn"], b["Xr"].T, b["eps"],
-            zz, rinv, lognorm, dt, m.Q_diag, m.lower_bound, m.upper_bound, self.constrained,
-            self._dist, m.upper_length, m.gravity, np.uint64(self.rng.key), self.rng.pos,
+            self._is_ekf, self.X.T, self.logw, b["Xn"].T, b["lwn"], b["Xr"].T, b["eps"],
+            zz, rinv, lognorm, dt, self._q, self._lo, self._hi, self.constrained,
+            self._dist, m.upper_length, m.gravity, self._key64, self.rng.pos,
             self.ess_threshold, self.regularise, self.bandwidth, b["mean"], b["cov"], b["w"],
             b["idx"], b["D"], info)
         lse, ess, resampled = float(info[0]), float(info[1]), bool(info[2])
