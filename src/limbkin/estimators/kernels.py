@@ -1,9 +1,9 @@
 """Compiled (numba) kernels shared by the particle filters' fast path.
 
-The per-particle propagation and weighting of eqs. (16)-(19) is generated per sensor
-layout by :mod:`limbkin.estimators.codegen`; this module holds the layout-independent
-parts: weight normalisation with the moments of eqs. (15) and (17), systematic resampling
-and the post-regularisation jitter.  All take particles structure-of-arrays, ``XT`` of shape
+The per-particle propagation and weighting of eqs. (16)-(19), and the weighted moments of
+eqs. (15) and (17), are generated as straight-line code by :mod:`limbkin.estimators.codegen`;
+this module holds the other layout-independent parts: resampling weights, systematic
+resampling, the kernel's Cholesky factor and the post-regularisation jitter.  All take particles structure-of-arrays, ``XT`` of shape
 ``(6, N)`` (the transpose of the filter's ``(N, 6)`` array, stored in Fortran order so that
 ``X.T`` is C-contiguous), compile with NumPy's error model, release the GIL, and reproduce
 :mod:`limbkin.estimators.reference` to round-off.
@@ -40,121 +40,6 @@ def _effective_bounds(lower, upper, constrained):
         lo[k] = lower[k] if constrained else NEG_INF
         hi[k] = upper[k] if constrained else np.inf
     return lo, hi
-
-
-@njit(nogil=True, fastmath={"contract", "reassoc"})
-def normalise_moments(logw, XT, mean, cov):
-    """Normalise log-weights in place; fill mean (eq. 15) and cov (eq. 17) of XT (6, N).
-
-    Returns (log of the sum of the incoming weights, ESS).  All -inf: returns -inf, 0.
-    (Sums are vectorised, so their rounding differs from a sequential sum at 1e-16.)
-    """
-    n = logw.shape[0]
-    mx = NEG_INF
-    for p in range(n):
-        mx = max(mx, logw[p])
-    if mx == NEG_INF:
-        return NEG_INF, 0.0
-    sh = np.empty(n)
-    w = np.empty(n)
-    for p in range(n):
-        sh[p] = logw[p] - mx
-    exp_array(sh, w, n)
-    s = 0.0
-    for p in range(n):
-        s += w[p]
-    lse_off = math.log(s)
-    inv_s = 1.0 / s
-    s2 = 0.0
-    for p in range(n):
-        logw[p] = sh[p] - lse_off
-        w[p] *= inv_s
-        s2 += w[p] * w[p]
-    for k in range(6):
-        row = XT[k]
-        a = 0.0
-        for p in range(n):
-            a += w[p] * row[p]
-        mean[k] = a
-    x0, x1, x2, x3, x4, x5 = XT[0], XT[1], XT[2], XT[3], XT[4], XT[5]
-    m0, m1, m2, m3, m4, m5 = mean[0], mean[1], mean[2], mean[3], mean[4], mean[5]
-    # one pass per covariance row (i + 1 vectorised sums each)
-    a0 = 0.0
-    for p in range(n):
-        g = w[p] * (x0[p] - m0)
-        a0 += g * (x0[p] - m0)
-    cov[0, 0] = a0
-    a0 = a1 = 0.0
-    for p in range(n):
-        g = w[p] * (x1[p] - m1)
-        a0 += g * (x0[p] - m0)
-        a1 += g * (x1[p] - m1)
-    cov[1, 0] = a0
-    cov[0, 1] = a0
-    cov[1, 1] = a1
-    a0 = a1 = a2 = 0.0
-    for p in range(n):
-        g = w[p] * (x2[p] - m2)
-        a0 += g * (x0[p] - m0)
-        a1 += g * (x1[p] - m1)
-        a2 += g * (x2[p] - m2)
-    cov[2, 0] = a0
-    cov[0, 2] = a0
-    cov[2, 1] = a1
-    cov[1, 2] = a1
-    cov[2, 2] = a2
-    a0 = a1 = a2 = a3 = 0.0
-    for p in range(n):
-        g = w[p] * (x3[p] - m3)
-        a0 += g * (x0[p] - m0)
-        a1 += g * (x1[p] - m1)
-        a2 += g * (x2[p] - m2)
-        a3 += g * (x3[p] - m3)
-    cov[3, 0] = a0
-    cov[0, 3] = a0
-    cov[3, 1] = a1
-    cov[1, 3] = a1
-    cov[3, 2] = a2
-    cov[2, 3] = a2
-    cov[3, 3] = a3
-    a0 = a1 = a2 = a3 = a4 = 0.0
-    for p in range(n):
-        g = w[p] * (x4[p] - m4)
-        a0 += g * (x0[p] - m0)
-        a1 += g * (x1[p] - m1)
-        a2 += g * (x2[p] - m2)
-        a3 += g * (x3[p] - m3)
-        a4 += g * (x4[p] - m4)
-    cov[4, 0] = a0
-    cov[0, 4] = a0
-    cov[4, 1] = a1
-    cov[1, 4] = a1
-    cov[4, 2] = a2
-    cov[2, 4] = a2
-    cov[4, 3] = a3
-    cov[3, 4] = a3
-    cov[4, 4] = a4
-    a0 = a1 = a2 = a3 = a4 = a5 = 0.0
-    for p in range(n):
-        g = w[p] * (x5[p] - m5)
-        a0 += g * (x0[p] - m0)
-        a1 += g * (x1[p] - m1)
-        a2 += g * (x2[p] - m2)
-        a3 += g * (x3[p] - m3)
-        a4 += g * (x4[p] - m4)
-        a5 += g * (x5[p] - m5)
-    cov[5, 0] = a0
-    cov[0, 5] = a0
-    cov[5, 1] = a1
-    cov[1, 5] = a1
-    cov[5, 2] = a2
-    cov[2, 5] = a2
-    cov[5, 3] = a3
-    cov[3, 5] = a3
-    cov[5, 4] = a4
-    cov[4, 5] = a4
-    cov[5, 5] = a5
-    return mx + lse_off, 1.0 / s2
 
 
 @njit(nogil=True)

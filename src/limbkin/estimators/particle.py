@@ -176,7 +176,7 @@ class ParticleFilter(OnlineFilter):
             Xn, lw = self._Xbuf, self._lwbuf
             self._propagate_numba(zz, rinv, lognorm, dt, epsT, Xn, lw)
             moments = (np.empty(6), np.empty((6, 6)))
-            lse, ess = self._k.normalise_moments(lw, Xn.T, *moments)
+            lse, ess = self._gen.normalise_moments(lw, Xn.T, *moments)
             self._Xbuf, self._lwbuf = self.X, self.logw  # recycle the old cloud's memory
         if lse == -np.inf:  # every weight vanished
             Xn = np.asfortranarray(m.project(Xn) if self.constrained else Xn)
@@ -278,7 +278,7 @@ class ParticleFilter(OnlineFilter):
             return weighted_moments(self.X, self.logw)
         mean, cov = np.empty(6), np.empty((6, 6))
         lw = self.logw.copy()
-        self._k.normalise_moments(lw, self.X.T, mean, cov)
+        self._gen.normalise_moments(lw, self.X.T, mean, cov)
         return mean, cov
 
 
