@@ -69,3 +69,23 @@ def test_truth_round_trip(tmp_path):
     t, X2, sd = read_states(tmp_path / "t.csv", with_sd=True)
     np.testing.assert_allclose(X2, X, rtol=1e-8)
     assert sd is None
+
+
+def test_opensim_mot_export_round_trip(tmp_path):
+    from limbkin.cli.main import main
+    from limbkin.io import read_mot
+
+    t = np.arange(5) * 0.02
+    X = np.zeros((5, 6))
+    X[:, 0] = [0.0, 0.1, np.pi / 2, -0.5, np.nan]
+    X[:, 3] = [0.0, 1.0, np.pi / 4, 0.2, 0.3]
+    write_truth(tmp_path / "t.csv", t, X)
+    assert main(["export", str(tmp_path / "t.csv"), "--side", "l", "-o", str(tmp_path / "m.mot")]) == 0
+    text = (tmp_path / "m.mot").read_text().splitlines()
+    assert text[1:6] == ["version=1", "nRows=5", "nColumns=3", "inDegrees=yes", "endheader"]
+    labels, values, deg = read_mot(tmp_path / "m.mot")
+    assert labels == ["time", "arm_flex_l", "elbow_flex_l"] and deg
+    np.testing.assert_allclose(values[:, 0], t)
+    np.testing.assert_allclose(values[:4, 1], [0.0, 5.72957795, 90.0, -28.64788976], atol=1e-7)
+    np.testing.assert_allclose(values[:, 2], np.degrees(X[:, 3]), atol=1e-7)
+    assert np.isnan(values[4, 1])

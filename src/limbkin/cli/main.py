@@ -1,6 +1,6 @@
 """The ``limbkin`` command line.
 
-Commands: simulate, estimate, batch, evaluate, reproduce, plot, diagram, demo, bench.  Every user mistake
+Commands: simulate, estimate, batch, evaluate, reproduce, plot, export, diagram, demo, bench.  Every user mistake
 is reported as one line ``limbkin: error: ...`` with exit status 2.
 """
 from __future__ import annotations
@@ -131,6 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
                                "reference at 300, 3000 and 30000 particles, wearers followed in "
                                "real time on all cores, online step latency, EKF samples/s."))
     bn.add_argument("--quick", action="store_true", help="smaller sizes and budgets (a smoke run)")
+
+    ex = sub.add_parser("export", help="export estimated angles to OpenSim (.mot)", **_fmt(
+        "Write phi1 and phi2 of an estimate (or truth) CSV as OpenSim coordinates "
+        "arm_flex_<side> and elbow_flex_<side>, in degrees, in a .mot storage file."))
+    ex.add_argument("estimate", help="estimate or truth CSV")
+    ex.add_argument("--side", default="r", choices=("r", "l"), help="body side of the coordinates")
+    ex.add_argument("-o", "--output", required=True, help=".mot file to write")
 
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
@@ -292,6 +299,14 @@ def cmd_bench(a):
     run(quick=a.quick)
 
 
+def cmd_export(a):
+    from ..io import read_states, write_mot
+
+    t, X, _ = read_states(a.estimate)
+    write_mot(a.output, t, X[:, 0], X[:, 3], side=a.side, name=Path(a.estimate).stem)
+    print(f"wrote {a.output} ({len(t)} rows: arm_flex_{a.side}, elbow_flex_{a.side}, degrees)")
+
+
 def cmd_diagram(a):
     from ..plotting import plot_geometry
 
@@ -329,7 +344,7 @@ def cmd_demo(a):
 
 COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
-            "batch": cmd_batch, "bench": cmd_bench}
+            "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export}
 
 
 def main(argv=None) -> int:
