@@ -108,7 +108,8 @@ def initial_particles(model: LimbModel, z0, n: int, rng: np.random.Generator,
         # the prior is uniform on the angle ranges: zero outside them
         inside = (X[:, 0] >= a1) & (X[:, 0] <= b1) & (X[:, 3] >= a2) & (X[:, 3] <= b2)
         logw = np.where(inside, logw, -np.inf)
-        logw = logw - np.max(logw)
+        if np.isfinite(logw).any():
+            logw = logw - np.max(logw)
     R = model.R_diag
     rinv = np.where(mask, 1.0 / R, 0.0)
     lognorm = -0.5 * float(np.sum(np.log(R[mask]) + LOG2PI) + np.sum(np.log(K) + LOG2PI))
