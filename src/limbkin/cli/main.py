@@ -1,6 +1,7 @@
 """The ``limbkin`` command line.
 
-Commands: simulate, estimate, batch, evaluate, reproduce, plot, export, diagram, demo, bench.  Every user mistake
+Commands: simulate, estimate, batch, convert, evaluate, reproduce, plot, export, diagram, demo,
+bench.  Every user mistake
 is reported as one line ``limbkin: error: ...`` with exit status 2.
 """
 from __future__ import annotations
@@ -139,6 +140,15 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--side", default="r", choices=("r", "l"), help="body side of the coordinates")
     ex.add_argument("-o", "--output", required=True, help=".mot file to write")
 
+    cv = sub.add_parser("convert", help="read a raw export through a layout's mapping, write a recording CSV",
+                        **_fmt("Read another system's CSV/TSV through the [recording] mapping of a "
+                               "layout .toml (columns, signs, units, tilt, resampling; see README) and "
+                               "write the recording CSV of the core format, with a repair report."))
+    cv.add_argument("raw", help="raw CSV/TSV export")
+    cv.add_argument("--layout", required=True, help="layout .toml with a [recording] table")
+    cv.add_argument("-o", "--output", required=True, help="recording CSV to write")
+    cv.add_argument("--report", help="JSON file for the repair summary")
+
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
     d.add_argument("-o", "--output", required=True, help="image to write (.png, .svg)")
@@ -175,13 +185,46 @@ def cmd_simulate(a):
           + (f" and {a.truth}" if a.truth else ""))
 
 
-def run_estimate(recording, layout, method, particles, seed, out, init_from=None, **opts):
-    from ..estimators import PARTICLE_METHODS, filter, make_filter
-    from ..io import read_initial_state, read_recording, write_estimate
+def _is_core_recording(path, channels) -> bool:
+    """True if the file's header is the core recording format (time, then the channels):
+    such a file is read as a recording even when the layout also maps raw exports."""
+    try:
+        with open(path, newline="") as fh:
+            head = [c.strip() for c in fh.readline().split(",")]
+    except OSError:
+        return False
+    return bool(head) and head[0] == "time" and set(channels) <= set(head)
+
+
+def load_recording(recording, layout, report=None):
+    """The model and (time, Z) of a recording: the core CSV format, or a raw file read
+    through the layout's [recording] mapping (repair summary printed, and saved as JSON to
+    ``report`` if given)."""
+    from ..io import read_recording
+    from ..io.raw import format_from_toml, read_raw
     from ..model import LimbModel
 
     model = LimbModel.load(layout)
-    t, Z = read_recording(recording, model.channels)
+    fmt = format_from_toml(layout) if str(layout).lower().endswith(".toml") else None
+    if fmt is None or _is_core_recording(recording, model.channels):
+        return model, read_recording(recording, model.channels)
+    t, Z, reports = read_raw(recording, fmt, model)
+    summary = {}
+    for name, rep in reports.items():
+        if rep is not None:
+            print(f"limbkin: {rep.summary(name)}", file=sys.stderr)
+            summary[name] = rep.as_dict()
+    if report:
+        Path(report).write_text(json.dumps({"recording": str(recording), "rate": fmt.rate,
+                                            "samples": len(t), "sensors": summary}, indent=1))
+    return model, (t, Z)
+
+
+def run_estimate(recording, layout, method, particles, seed, out, init_from=None, **opts):
+    from ..estimators import PARTICLE_METHODS, filter, make_filter
+    from ..io import read_initial_state, write_estimate
+
+    model, (t, Z) = load_recording(recording, layout)
     x0 = read_initial_state(init_from) if init_from else None
     if method.lower() not in PARTICLE_METHODS:
         opts = {}
@@ -270,7 +313,7 @@ def cmd_plot(a):
 def cmd_batch(a):
     from ..batch import run_batch
     from ..errors import InputError
-    from ..io import read_recording, write_estimate
+    from ..io import write_estimate
     from ..model import LimbModel
 
     model = LimbModel.load(a.layout)
@@ -279,7 +322,7 @@ def cmd_batch(a):
     names = [Path(r).stem for r in a.recordings]
     if len(set(names)) != len(names):
         raise InputError("batch: recordings must have distinct file names (outputs are NAME.est.csv)")
-    jobs = [(model, *read_recording(r, model.channels)) for r in a.recordings]
+    jobs = [(model, *load_recording(r, a.layout)[1]) for r in a.recordings]
     prog = None
     if sys.stderr.isatty():
         from tqdm import tqdm
@@ -297,6 +340,18 @@ def cmd_bench(a):
     from ..bench import run
 
     run(quick=a.quick)
+
+
+def cmd_convert(a):
+    from ..errors import InputError
+    from ..io import write_recording
+
+    if not str(a.layout).lower().endswith(".toml"):
+        raise InputError(f"--layout: convert needs a layout .toml with a [recording] table, got {a.layout!r}")
+    model, (t, Z) = load_recording(a.raw, a.layout, report=a.report)
+    write_recording(a.output, t, Z, model.channels)
+    print(f"wrote {a.output} ({len(t)} samples, {', '.join(model.channels)})"
+          + (f" and {a.report}" if a.report else ""))
 
 
 def cmd_export(a):
@@ -344,7 +399,7 @@ def cmd_demo(a):
 
 COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
-            "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export}
+            "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert}
 
 
 def main(argv=None) -> int:

@@ -237,8 +237,10 @@ class LimbModel:
 
 
 # ---- TOML -----------------------------------------------------------------------------
-_TOP_KEYS = {"upper_length", "gravity", "sensors", "bounds", "transition"}
-_SENSOR_KEYS = {"name", "type", "segment", "distance", "noise_var"}
+_TOP_KEYS = {"upper_length", "gravity", "sensors", "bounds", "transition",
+             "recording"}  # [recording] and the sensors' mapping keys: see limbkin.io.raw
+_SENSOR_KEYS = {"name", "type", "segment", "distance", "noise_var",
+                "columns", "signs", "unit", "tilt"}
 
 
 def _num(v, where: str, positive=False) -> float:

@@ -1,0 +1,241 @@
+"""Raw recordings (other systems' CSV/TSV exports) read through a mapping declared in the
+layout file -- never guessed.
+
+The layout TOML may carry, besides the model (see :mod:`limbkin.model.limb`):
+
+.. code-block:: toml
+
+    [recording]                 # how to read a raw file
+    delimiter = ";"             # default ","; "\\t" for TSV
+    header_rows = 2             # lines before the data (default 1)
+    time_column = 1             # 1-based column number, or a header name of the last header line
+    time_unit = "s"             # "s" (default), "ms" or "us"
+    rate = 50                   # optional: resample every sensor onto a uniform grid (Hz),
+                                # from its real update instants (sample-and-hold detection)
+    max_gap = 0.1               # optional, s: grid points farther from a real sample are
+                                # missing (default 2.5 / rate)
+
+    [[sensors]]
+    name = "acc2"
+    type = "accelerometer"
+    segment = "forearm"
+    distance = 0.2
+    noise_var = 0.0036
+    columns = [6, 7]            # the columns of the sensor's in-plane x and y axes (numbers
+                                # or header names); gyroscopes: one column
+    signs = [1, -1]             # optional: multiply each column first (default 1)
+    unit = "m/s^2"              # "m/s^2" or "g" (accelerometers), "rad/s" or "deg/s" (gyros)
+    tilt = 0.0                  # optional, rad: angle from the segment's x axis to the
+                                # sensor's x axis in the motion plane (positive towards y);
+                                # readings are rotated by it into the model's axes
+
+Conversions: 1 g = 9.80665 m/s^2; deg/s * pi / 180.  A warning is printed when the data
+contradict the declared unit (an accelerometer's median magnitude near 1 while declared
+m/s^2, near 9.8 while declared g).  Nothing is dropped: invalid cells become missing values
+(carried through and flagged), and a per-sensor summary of what was read and repaired is
+returned (and printed / saved by the command line).
+"""
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+from .resample import to_uniform, uniform_grid
+
+G0 = 9.80665
+UNITS = {"accelerometer": {"m/s^2": 1.0, "g": G0}, "gyroscope": {"rad/s": 1.0, "deg/s": math.pi / 180}}
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+RECORDING_KEYS = {"delimiter", "header_rows", "time_column", "time_unit", "rate", "max_gap"}
+SENSOR_MAPPING_KEYS = {"columns", "signs", "unit", "tilt"}
+
+
+@dataclass(frozen=True)
+class SensorMapping:
+    name: str
+    kind: str
+    columns: tuple
+    signs: tuple
+    scale: float
+    tilt: float
+
+
+@dataclass(frozen=True)
+class RawFormat:
+    delimiter: str = ","
+    header_rows: int = 1
+    time_column: object = 1
+    time_scale: float = 1.0
+    rate: float | None = None
+    max_gap: float | None = None
+    sensors: tuple = field(default_factory=tuple)
+
+
+def _col(v, where):
+    if isinstance(v, bool) or not isinstance(v, (int, str)) or (isinstance(v, int) and v < 1):
+        raise InputError(f"{where}: expected a 1-based column number or a header name, got {v!r}")
+    return v
+
+
+def format_from_dict(doc: dict, source: str) -> RawFormat | None:
+    """The raw-file mapping of a layout document, or None if it declares none."""
+    rec = doc.get("recording")
+    mapped = [s for s in doc.get("sensors", []) if isinstance(s, dict) and "columns" in s]
+    if rec is None:
+        if mapped:
+            raise InputError(f"{source}: sensors declare 'columns' but there is no [recording] table")
+        return None
+    if not isinstance(rec, dict):
+        raise InputError(f"{source}: [recording] must be a table")
+    extra = sorted(set(rec) - RECORDING_KEYS)
+    if extra:
+        raise InputError(f"{source}: recording: unknown key '{extra[0]}' (allowed: {', '.join(sorted(RECORDING_KEYS))})")
+    delim = rec.get("delimiter", ",")
+    if not isinstance(delim, str) or len(delim) != 1:
+        raise InputError(f"{source}: recording.delimiter: expected one character, got {delim!r}")
+    hdr = rec.get("header_rows", 1)
+    if isinstance(hdr, bool) or not isinstance(hdr, int) or hdr < 0:
+        raise InputError(f"{source}: recording.header_rows: expected a whole number >= 0, got {hdr!r}")
+    tcol = _col(rec.get("time_column", 1), f"{source}: recording.time_column")
+    tu = rec.get("time_unit", "s")
+    if tu not in TIME_UNITS:
+        raise InputError(f"{source}: recording.time_unit: expected one of {', '.join(TIME_UNITS)}, got {tu!r}")
+    rate = rec.get("rate")
+    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0):
+        raise InputError(f"{source}: recording.rate: expected a positive number (Hz), got {rate!r}")
+    gap = rec.get("max_gap")
+    if gap is not None and (isinstance(gap, bool) or not isinstance(gap, (int, float)) or gap <= 0):
+        raise InputError(f"{source}: recording.max_gap: expected a positive number (s), got {gap!r}")
+    sensors = []
+    for i, s in enumerate(doc.get("sensors", [])):
+        w = f"{source}: sensors[{i}]"
+        if "columns" not in s:
+            raise InputError(f"{w}: missing key 'columns' (the [recording] table asks every sensor for its columns)")
+        kind = s.get("type")
+        n = 2 if kind == "accelerometer" else 1
+        cols = s["columns"]
+        if not isinstance(cols, list) or len(cols) != n:
+            raise InputError(f"{w}.columns: expected {n} column{'s' if n > 1 else ''} "
+                             f"({'in-plane x and y' if n == 2 else 'the in-plane rotation axis'}), got {cols!r}")
+        cols = tuple(_col(c, f"{w}.columns") for c in cols)
+        signs = s.get("signs", [1] * n)
+        if not isinstance(signs, list) or len(signs) != n or any(v not in (1, -1) for v in signs):
+            raise InputError(f"{w}.signs: expected {n} values, each 1 or -1, got {signs!r}")
+        if "unit" not in s:
+            raise InputError(f"{w}: missing key 'unit' ({' or '.join(UNITS.get(kind, {}))})")
+        unit = s["unit"]
+        if unit not in UNITS.get(kind, {}):
+            raise InputError(f"{w}.unit: expected {' or '.join(UNITS.get(kind, {}))} for a {kind}, got {unit!r}")
+        tilt = s.get("tilt", 0.0)
+        if isinstance(tilt, bool) or not isinstance(tilt, (int, float)) or not math.isfinite(tilt):
+            raise InputError(f"{w}.tilt: expected an angle in rad, got {tilt!r}")
+        if kind != "accelerometer" and tilt != 0.0:
+            raise InputError(f"{w}.tilt: only accelerometers have an in-plane tilt")
+        sensors.append(SensorMapping(s["name"], kind, cols, tuple(float(v) for v in signs),
+                                     UNITS[kind][unit], float(tilt)))
+    return RawFormat(delim, hdr, tcol, TIME_UNITS[tu], None if rate is None else float(rate),
+                     None if gap is None else float(gap), tuple(sensors))
+
+
+def format_from_toml(path) -> RawFormat | None:
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise InputError(f"{path}: cannot read the layout ({e})") from None
+    return format_from_dict(doc, str(path))
+
+
+def _resolve(col, header, path, what):
+    if isinstance(col, int):
+        if col > len(header):
+            raise InputError(f"{path}: {what}: column {col} does not exist (the file has {len(header)} columns)")
+        return col - 1
+    names = list(header)
+    if col not in names:
+        raise InputError(f"{path}: {what}: no column named {col!r} in the last header line")
+    return names.index(col)
+
+
+def read_raw(path, fmt: RawFormat, model, warn=None):
+    """(time (T,), Z (T, m) in the model's units and axes, {sensor name: RepairReport | None}).
+
+    ``model`` is the :class:`~limbkin.model.LimbModel` whose sensors ``fmt`` maps; Z's
+    columns follow ``model.channels``.
+    """
+    warn = warn or (lambda msg: print(f"limbkin: warning: {msg}", file=sys.stderr))
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    try:
+        df = pd.read_csv(path, sep=fmt.delimiter, header=None, skiprows=fmt.header_rows, dtype=str,
+                         keep_default_na=False, skipinitialspace=True, engine="python")
+        with open(path, newline="") as fh:
+            head = [row for _, row in zip(range(fmt.header_rows), csv.reader(fh, delimiter=fmt.delimiter))]
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read as a table with delimiter {fmt.delimiter!r} ({e})") from None
+    if len(df) == 0:
+        raise InputError(f"{path}: no data rows after {fmt.header_rows} header rows")
+    header = [h.strip() for h in head[-1]] if head else []
+    header += [""] * (df.shape[1] - len(header))
+
+    def column(idx, what, allow_missing):
+        raw = df.iloc[:, idx].str.strip()
+        vals = pd.to_numeric(raw, errors="coerce").to_numpy(float)
+        empty = raw.str.lower().isin(["", "nan", "na", "n/a"]).to_numpy()
+        bad = np.isnan(vals) & ~empty
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {idx + 1} ({what}): "
+                             f"expected a number, got {raw.iloc[i]!r}")
+        if not allow_missing and empty.any():
+            i = int(np.argmax(empty))
+            raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {idx + 1} ({what}): value missing")
+        return vals
+
+    ti = _resolve(fmt.time_column, header, path, "recording.time_column")
+    t = column(ti, "time", allow_missing=False) * fmt.time_scale
+    d = np.diff(t)
+    if (d <= 0).any():
+        i = int(np.argmax(d <= 0)) + 1
+        raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {ti + 1} (time): time must "
+                         f"increase strictly ({t[i]} s follows {t[i - 1]} s)")
+    by_name = {m.name: m for m in fmt.sensors}
+    grid = uniform_grid(t[0], t[-1], fmt.rate) if fmt.rate else t
+    max_gap = fmt.max_gap or (2.5 / fmt.rate if fmt.rate else None)
+    cols, reports = [], {}
+    for sensor in model.sensors:
+        name = sensor.name
+        mp = by_name.get(name)
+        if mp is None:
+            raise InputError(f"{path}: the layout's sensor {name!r} has no 'columns' mapping")
+        idx = [_resolve(c, header, path, f"sensor {name} columns") for c in mp.columns]
+        V = np.column_stack([column(i, name, True) for i in idx]) * np.array(mp.signs) * mp.scale
+        if mp.kind == "accelerometer":
+            c, sn = math.cos(mp.tilt), math.sin(mp.tilt)
+            V = np.column_stack([c * V[:, 0] - sn * V[:, 1], sn * V[:, 0] + c * V[:, 1]])
+            mag = float(np.nanmedian(np.hypot(V[:, 0], V[:, 1])))
+            if mp.scale == 1.0 and 0.5 < mag < 2.0:
+                warn(f"{path}: sensor {name}: median in-plane magnitude {mag:.2f} looks like a "
+                     "reading in g, but the layout declares unit = 'm/s^2'")
+            elif mp.scale == G0 and 50 < mag < 200:
+                warn(f"{path}: sensor {name}: median in-plane magnitude {mag / G0:.2f} looks like "
+                     "a reading in m/s^2, but the layout declares unit = 'g'")
+        if fmt.rate:
+            V, reports[name] = to_uniform(t, V, grid, max_gap)
+        else:
+            reports[name] = None
+        cols.append(V)
+    Z = np.column_stack(cols)
+    n_miss = int(np.isnan(Z).any(axis=1).sum())
+    if n_miss:
+        warn(f"{path}: {n_miss} samples with missing channels: carried through and flagged "
+             "in the output (n_missing)")
+    return grid, Z, reports
