@@ -149,6 +149,36 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("-o", "--output", required=True, help="recording CSV to write")
     cv.add_argument("--report", help="JSON file for the repair summary")
 
+    rf = sub.add_parser("reference", help="truth kinematics from motion capture (markers or quaternions)",
+                        **_fmt("Write a truth CSV (phi1 ... alpha2) from motion capture: marker "
+                               "trajectories (motion plane by PCA, paper §V-A) or segment "
+                               "orientation quaternions of a hinge chain. Velocities and "
+                               "accelerations: numerical differentiation + 8 Hz Butterworth."))
+    rsub = rf.add_subparsers(dest="source", metavar="SOURCE")
+    rsub.required = True
+    mk = rsub.add_parser("markers", help="shoulder, elbow and wrist markers (CSV, TSV or BIDS motion TSV)")
+    mk.add_argument("file", help="marker table: columns NAME_POS_x/y/z or NAME_x/y/z; a BIDS "
+                    "*_motion.tsv takes its time base from its JSON / channels table")
+    mk.add_argument("--shoulder", required=True)
+    mk.add_argument("--elbow", required=True)
+    mk.add_argument("--wrist", required=True)
+    mk.add_argument("--time-column", default="time", help="time column (s) for non-BIDS tables")
+    mk.add_argument("--vertical", default="0,0,1", help="the lab's upward direction (default 0,0,1)")
+    mk.add_argument("--forward", help="a lab forward direction, to fix the plane's orientation")
+    qt = rsub.add_parser("quaternions", help="segment orientations (w, x, y, z) of a hinge chain")
+    qt.add_argument("upper", help="table with segment 1's orientation")
+    qt.add_argument("forearm", help="table with segment 2's orientation (same time base)")
+    qt.add_argument("--delimiter", default=None, help="default: tab for .tsv, else comma")
+    qt.add_argument("--header-rows", type=int, default=1)
+    qt.add_argument("--time-column", type=int, default=1, help="1-based (default 1)")
+    qt.add_argument("--columns", default="2,3,4,5", help="1-based columns of w, x, y, z (default 2,3,4,5)")
+    qt.add_argument("--axis", help="hinge axis in segment 1's frame, e.g. 0,0,1 (default: estimated)")
+    qt.add_argument("--flip", action="store_true", help="reverse the sign of both angles")
+    for sp in (mk, qt):
+        sp.add_argument("--rate", type=_positive_float, help="output rate, Hz (default: the source's)")
+        sp.add_argument("--max-gap", type=int, default=10, help="longest gap filled, in source samples")
+        sp.add_argument("-o", "--output", required=True, help="truth CSV to write")
+
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
     d.add_argument("-o", "--output", required=True, help="image to write (.png, .svg)")
@@ -354,6 +384,86 @@ def cmd_convert(a):
           + (f" and {a.report}" if a.report else ""))
 
 
+def _vec3(text, what):
+    from ..errors import InputError
+
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 3:
+        raise InputError(f"{what}: expected three comma-separated numbers, got {text!r}")
+    return v
+
+
+def cmd_reference(a):
+    import numpy as np
+
+    from ..errors import InputError
+    from ..io import write_truth
+    from ..reference import angles_from_markers, angles_from_quaternions, kinematics
+    from ..reference.readers import bids_time, marker, read_table
+
+    if a.source == "markers":
+        df = read_table(a.file)
+        if a.file.endswith("_motion.tsv"):
+            t = bids_time(a.file, len(df))
+        elif a.time_column in df.columns:
+            t = pd_numeric(df[a.time_column])
+        else:
+            raise InputError(f"{a.file}: no time column {a.time_column!r} (not a BIDS *_motion.tsv)")
+        S, E, W = (marker(df, n, a.file) for n in (a.shoulder, a.elbow, a.wrist))
+        p1, p2, info = angles_from_markers(S, E, W, _vec3(a.vertical, "--vertical"),
+                                           _vec3(a.forward, "--forward") if a.forward else None,
+                                           a.max_gap)
+        extra = f"plane normal {np.round(info['normal'], 3).tolist()}"
+    else:
+        tabs = [read_table(f, a.delimiter, a.header_rows) for f in (a.upper, a.forearm)]
+        cols = [int(c) - 1 for c in a.columns.split(",")]
+        if len(cols) != 4:
+            raise InputError(f"--columns: expected four column numbers (w, x, y, z), got {a.columns!r}")
+        n = min(len(tabs[0]), len(tabs[1]))
+        t = pd_numeric(tabs[0].iloc[:n, a.time_column - 1])
+        t2 = pd_numeric(tabs[1].iloc[:n, a.time_column - 1])
+        if np.nanmax(np.abs(t - t2)) > 1e-6:
+            raise InputError(f"{a.forearm}: its time stamps differ from {a.upper}'s: the two "
+                             "orientations must share a time base")
+        q1, q2 = (tab.iloc[:n, cols].apply(pd_numeric_series).to_numpy(float) for tab in tabs)
+        p1, p2, info = angles_from_quaternions(q1, q2, _vec3(a.axis, "--axis") if a.axis else None,
+                                               a.max_gap)
+        if a.flip:
+            p1, p2 = -p1, -p2
+        extra = (f"hinge axis {np.round(info['axis'], 3).tolist()}, {info['invalid']} invalid "
+                 "orientations")
+    d = np.diff(t)
+    if not (d > 0).all():
+        raise InputError("reference: time stamps must increase strictly")
+    rate = a.rate or 1.0 / float(np.median(d))
+    grid = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * rate + 1e-9)) + 1) / rate
+    grid = grid[grid <= t[-1] + 1e-9 / rate]
+    ip1 = np.interp(grid, t, np.unwrap(np.nan_to_num(p1)))
+    ip2 = np.interp(grid, t, np.unwrap(np.nan_to_num(p2)))
+    for p, ip in ((p1, ip1), (p2, ip2)):  # keep long gaps missing on the grid
+        bad = np.interp(grid, t, (~np.isfinite(p)).astype(float)) > 0
+        ip[bad] = np.nan
+    X = kinematics(ip1, ip2, rate)
+    write_truth(a.output, grid, X)
+    print(f"wrote {a.output} ({len(grid)} samples at {rate:.2f} Hz; {extra}; {info['filled']} "
+          f"samples filled across short gaps, {info['missing']} left missing)")
+
+
+def pd_numeric(col):
+    import pandas as pd
+
+    return pd.to_numeric(col, errors="coerce").to_numpy(float)
+
+
+def pd_numeric_series(col):
+    import pandas as pd
+
+    return pd.to_numeric(col, errors="coerce")
+
+
 def cmd_export(a):
     from ..io import read_states, write_mot
 
@@ -399,7 +509,8 @@ def cmd_demo(a):
 
 COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
-            "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert}
+            "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert,
+            "reference": cmd_reference}
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,57 @@
+"""Reading motion-capture tables for :mod:`limbkin.reference` (CSV/TSV and BIDS motion).
+
+BIDS motion (``*_motion.tsv`` with its ``*_channels.tsv`` / ``*_motion.json``): the TSV has
+no time column; time is ``k / SamplingFrequency`` (from the JSON, else the channels table).
+Marker position columns are found as ``NAME_POS_x`` (BIDS) or ``NAME_x``.
+"""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+
+
+def read_table(path, delimiter=None, header_rows=1):
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    sep = delimiter or ("\t" if path.suffix.lower() == ".tsv" else ",")
+    try:
+        df = pd.read_csv(path, sep=sep, header=header_rows - 1 if header_rows else None,
+                         engine="python")
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read as a table with delimiter {sep!r} ({e})") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    return df
+
+
+def bids_time(motion_tsv, n):
+    """Time stamps of a BIDS motion TSV's n rows from its sampling frequency."""
+    p = Path(motion_tsv)
+    js = p.with_name(re.sub(r"_motion\.tsv$", "_motion.json", p.name))
+    fs = None
+    if js.exists():
+        fs = json.loads(js.read_text()).get("SamplingFrequency")
+    if fs is None:
+        ch = p.with_name(re.sub(r"_motion\.tsv$", "_channels.tsv", p.name))
+        if ch.exists():
+            c = pd.read_csv(ch, sep="\t")
+            if "sampling_frequency" in c:
+                fs = float(pd.to_numeric(c["sampling_frequency"], errors="coerce").dropna().iloc[0])
+    if not fs:
+        raise InputError(f"{p}: no SamplingFrequency in {js.name} nor sampling_frequency in the "
+                         "channels table: the BIDS motion file has no time base")
+    return np.arange(n) / float(fs)
+
+
+def marker(df, name, path):
+    for pat in ("{n}_POS_{a}", "{n}_{a}"):
+        cols = [pat.format(n=name, a=a) for a in "xyz"]
+        if all(c in df.columns for c in cols):
+            return df[cols].apply(pd.to_numeric, errors="coerce").to_numpy(float)
+    raise InputError(f"{path}: marker {name!r}: expected columns {name}_POS_x/y/z or {name}_x/y/z")
