@@ -102,3 +102,25 @@ def test_bench_prints_the_figures():
     assert p.returncode == 0, p.stderr
     for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF"):
         assert key in p.stdout
+
+
+def test_calibrate_command_recovers_a_misplaced_sensor(tmp_path):
+    import tomllib
+
+    from limbkin.io import read_recording, write_recording
+    from limbkin.model import LimbModel, Sensor
+    from limbkin.simulate import simulate
+
+    true = LimbModel(sensors=(Sensor("acc21", "accelerometer", "forearm", 0.1, 0.0036),
+                              Sensor("acc22", "accelerometer", "forearm", 0.3, 0.0036)), name="t")
+    rec = simulate(true, 30.0, 50.0, seed=4)
+    write_recording(tmp_path / "rec.csv", rec.time, rec.Z, rec.channels)
+    main(["simulate", "--duration", "30", "--seed", "4", "-o", str(tmp_path / "x.csv"),
+          "--truth", str(tmp_path / "truth.csv")])
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", str(tmp_path / "rec.csv"), "--layout", "I2A", "--reference",
+                 str(tmp_path / "truth.csv"), "-o", str(out)]) == 0
+    doc = tomllib.loads(out.read_text())
+    assert abs(doc["sensors"][1]["distance"] - 0.3) < 0.01
+    assert main(["estimate", str(tmp_path / "rec.csv"), "--layout", str(out), "--particles", "200",
+                 "-o", str(tmp_path / "est.csv")]) == 0

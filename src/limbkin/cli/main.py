@@ -167,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     mk.add_argument("--forward", help="a lab forward direction, to fix the plane's orientation")
     qt = rsub.add_parser("quaternions", help="segment orientations (w, x, y, z) of a hinge chain")
     qt.add_argument("upper", help="table with segment 1's orientation")
-    qt.add_argument("forearm", help="table with segment 2's orientation (same time base)")
+    qt.add_argument("forearm", help="table with segment 2's orientation (interpolated onto "
+                    "segment 1's time stamps if they differ)")
     qt.add_argument("--delimiter", default=None, help="default: tab for .tsv, else comma")
     qt.add_argument("--header-rows", type=int, default=1)
     qt.add_argument("--time-column", type=int, default=1, help="1-based (default 1)")
@@ -178,6 +179,29 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--rate", type=_positive_float, help="output rate, Hz (default: the source's)")
         sp.add_argument("--max-gap", type=int, default=10, help="longest gap filled, in source samples")
         sp.add_argument("-o", "--output", required=True, help="truth CSV to write")
+
+    cb = sub.add_parser("calibrate", help="fit geometry, tilts and noise; write a layout .toml", **_fmt(
+        "Fit L, each accelerometer's distance and mounting tilt, and every channel's noise "
+        "variance from a recording with a reference (least squares); without a reference, "
+        "tilts and noise from rest phases (rest posture assumed hanging, straight)."))
+    cb.add_argument("recording", help="recording CSV, or a raw export the layout maps")
+    cb.add_argument("--layout", required=True, help="preset or layout .toml (the starting values)")
+    cb.add_argument("--reference", help="truth CSV (phi1 ... alpha2), interpolated onto the recording's times")
+    cb.add_argument("--sync", type=float, default=0.0,
+                    help="also find the reference's time offset within +-SYNC seconds")
+    cb.add_argument("--reference-out", help="also write the reference shifted by the offset found "
+                    "(on the recording's times), for evaluating estimates against it")
+    cb.add_argument("-o", "--output", required=True, help="calibrated layout .toml to write")
+
+    pe = sub.add_parser("pendulum", help="results on the RepoIMU pendulum (Tests 03-05), Table 7/8 layout",
+                        **_fmt("Reference from the Vicon quaternions, IMU channels from the "
+                               "sample-and-hold exports, geometry from calibration on Test03 Trial 1, "
+                               "then DA, IAG and IA with EKF, C-EKF, ERPF and C-ERPF on all 9 trials "
+                               "(data: Szczęsna et al., ICCVG 2016, RepoIMU)."))
+    pe.add_argument("--data", default="../shared/data/repoimu_pendulum",
+                    help="folder with the Pendulum_TestXX_TrialN_Segment_K.csv files")
+    pe.add_argument("--particles", type=_positive_int, default=3000)
+    pe.add_argument("--json", help="also write the per-trial scores to this JSON file")
 
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
@@ -422,13 +446,13 @@ def cmd_reference(a):
         cols = [int(c) - 1 for c in a.columns.split(",")]
         if len(cols) != 4:
             raise InputError(f"--columns: expected four column numbers (w, x, y, z), got {a.columns!r}")
-        n = min(len(tabs[0]), len(tabs[1]))
-        t = pd_numeric(tabs[0].iloc[:n, a.time_column - 1])
-        t2 = pd_numeric(tabs[1].iloc[:n, a.time_column - 1])
-        if np.nanmax(np.abs(t - t2)) > 1e-6:
-            raise InputError(f"{a.forearm}: its time stamps differ from {a.upper}'s: the two "
-                             "orientations must share a time base")
-        q1, q2 = (tab.iloc[:n, cols].apply(pd_numeric_series).to_numpy(float) for tab in tabs)
+        t = pd_numeric(tabs[0].iloc[:, a.time_column - 1])
+        t2 = pd_numeric(tabs[1].iloc[:, a.time_column - 1])
+        q1, q2 = (tab.iloc[:, cols].apply(pd_numeric_series).to_numpy(float) for tab in tabs)
+        if len(t) != len(t2) or np.nanmax(np.abs(t - t2)) > 1e-9:
+            from ..reference import quaternions_on_grid
+
+            q2 = quaternions_on_grid(t2, q2, t)   # segment 2 onto segment 1's time stamps
         p1, p2, info = angles_from_quaternions(q1, q2, _vec3(a.axis, "--axis") if a.axis else None,
                                                a.max_gap)
         if a.flip:
@@ -462,6 +486,45 @@ def pd_numeric_series(col):
     import pandas as pd
 
     return pd.to_numeric(col, errors="coerce")
+
+
+def cmd_calibrate(a):
+    import tomllib
+
+    import numpy as np
+
+    from ..calibration import calibrate_at_rest, calibrate_with_reference, layout_toml
+    from ..io import read_states
+
+    model, (t, Z) = load_recording(a.recording, a.layout)
+    if a.reference:
+        tr, Xr, _ = read_states(a.reference)
+        X = np.column_stack([np.interp(t, tr, Xr[:, k], left=np.nan, right=np.nan) for k in range(6)])
+        cal = calibrate_with_reference(model, t, Z, X, sync_max_s=a.sync)
+        if a.reference_out:
+            from ..io import write_truth
+
+            Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
+                                  for k in range(6)])
+            write_truth(a.reference_out, t, Xs)
+    else:
+        cal = calibrate_at_rest(model, t, Z)
+    doc = tomllib.loads(Path(a.layout).read_text()) if str(a.layout).lower().endswith(".toml") else None
+    Path(a.output).write_text(layout_toml(cal, doc))
+    print(cal.report())
+    print(f"wrote {a.output}")
+
+
+def cmd_pendulum(a):
+    from ..experiments.pendulum import format_results, run
+
+    prog = None
+    if sys.stderr.isatty():
+        prog = lambda msg: print(f"  {msg}", file=sys.stderr)  # noqa: E731
+    res = run(a.data, particles=a.particles, progress=prog)
+    print(format_results(res, a.particles))
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1, default=float))
 
 
 def cmd_export(a):
@@ -510,7 +573,8 @@ def cmd_demo(a):
 COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
             "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert,
-            "reference": cmd_reference}
+            "reference": cmd_reference, "calibrate": cmd_calibrate,
+            "pendulum": cmd_pendulum}
 
 
 def main(argv=None) -> int:

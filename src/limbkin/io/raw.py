@@ -164,11 +164,13 @@ def _resolve(col, header, path, what):
     return names.index(col)
 
 
-def read_raw(path, fmt: RawFormat, model, warn=None):
+def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     """(time (T,), Z (T, m) in the model's units and axes, {sensor name: RepairReport | None}).
 
     ``model`` is the :class:`~limbkin.model.LimbModel` whose sensors ``fmt`` maps; Z's
-    columns follow ``model.channels``.
+    columns follow ``model.channels``.  ``grid``: resample onto these times instead of the
+    file's own uniform grid (to put several files on one time base; needs ``fmt.rate`` or
+    ``fmt.max_gap``).
     """
     warn = warn or (lambda msg: print(f"limbkin: warning: {msg}", file=sys.stderr))
     path = Path(path)
@@ -208,8 +210,14 @@ def read_raw(path, fmt: RawFormat, model, warn=None):
         raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {ti + 1} (time): time must "
                          f"increase strictly ({t[i]} s follows {t[i - 1]} s)")
     by_name = {m.name: m for m in fmt.sensors}
-    grid = uniform_grid(t[0], t[-1], fmt.rate) if fmt.rate else t
+    if grid is not None:
+        grid = np.asarray(grid, float)
+        if not (fmt.rate or fmt.max_gap):
+            raise InputError("read_raw: an explicit grid needs recording.rate or recording.max_gap")
+    else:
+        grid = uniform_grid(t[0], t[-1], fmt.rate) if fmt.rate else t
     max_gap = fmt.max_gap or (2.5 / fmt.rate if fmt.rate else None)
+    resample = fmt.rate or grid is not t
     cols, reports = [], {}
     for sensor in model.sensors:
         name = sensor.name
@@ -228,7 +236,7 @@ def read_raw(path, fmt: RawFormat, model, warn=None):
             elif mp.scale == G0 and 50 < mag < 200:
                 warn(f"{path}: sensor {name}: median in-plane magnitude {mag / G0:.2f} looks like "
                      "a reading in m/s^2, but the layout declares unit = 'g'")
-        if fmt.rate:
+        if resample:
             V, reports[name] = to_uniform(t, V, grid, max_gap)
         else:
             reports[name] = None

@@ -11,6 +11,7 @@
   from its first valid orientation, phi2 the rotation of segment 2 relative to segment 1
   about the same axis (its *twist*, q = swing * twist).  The axis (segment-1 frame) is given
   or estimated as the principal direction of the relative rotations' rotation vectors.
+* :func:`quaternions_on_grid` -- orientations of another clock onto a time base.
 * :func:`kinematics` -- angles on a uniform grid -> the truth states (T, 6): angular
   velocity and acceleration by numerical differentiation and a zero-phase Butterworth
   low-pass (the simulator's :func:`limbkin.simulate.differentiate`).
@@ -148,6 +149,26 @@ def estimate_hinge_axis(rel):
     _, vecs = np.linalg.eigh(v.T @ v)
     a = vecs[:, -1]
     return a if a[np.argmax(np.abs(a))] > 0 else -a
+
+
+def quaternions_on_grid(t, q, grid):
+    """Orientations (T, 4) interpolated componentwise onto ``grid`` after making the sequence
+    sign-continuous (q and -q are the same rotation), then renormalised; grid points next to
+    an invalid row stay invalid (NaN).  Puts two systems' orientations on one time base."""
+    q = np.asarray(q, float)
+    t = np.asarray(t, float)
+    norm = np.linalg.norm(np.nan_to_num(q), axis=1)
+    ok = np.isfinite(q).all(axis=1) & (np.abs(norm - 1.0) < 0.1)
+    if ok.sum() < 2:
+        raise InputError("quaternions: fewer than two valid orientations")
+    qq = q[ok].copy()
+    flip = np.concatenate([[False], np.einsum("ij,ij->i", qq[1:], qq[:-1]) < 0])
+    qq *= np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)[:, None]
+    out = np.column_stack([np.interp(grid, t[ok], qq[:, k]) for k in range(4)])
+    out /= np.linalg.norm(out, axis=1)[:, None]
+    bad = np.interp(grid, t, (~ok).astype(float)) > 0
+    out[bad | (grid < t[0]) | (grid > t[-1])] = np.nan
+    return out
 
 
 def angles_from_quaternions(q1, q2, axis=None, max_gap: int = 10):

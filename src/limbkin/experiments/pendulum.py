@@ -1,0 +1,141 @@
+"""Results on the RepoIMU pendulum (Szczęsna et al., ICCVG 2016; data set RepoIMU, folder
+Pendulum): Tests 03-05, three trials each, in the layout of the paper's Tables 7/8.
+
+For each trial: the reference is computed from the Vicon quaternions of segments 1 and 2
+(hinge about the IMU z axis, :func:`limbkin.reference.angles_from_quaternions`), on a 50 Hz
+grid common to both segments' files; the IMU channels are read from each segment's file
+with sample-and-hold detection onto the same grid (:func:`limbkin.io.raw.read_raw`).
+Configurations: **DA** (accelerometers on segments 1 and 2), **IAG** (accelerometer and
+gyroscope on segment 2), **IA** (one accelerometer on segment 2).  Geometry (L, distances),
+mounting tilts and noise variances come from :func:`limbkin.calibration.calibrate_with_reference`
+on the first trial (Test03 Trial 1), with the reference's time offset searched within
++-0.3 s; every trial then gets its own offset with that geometry.  Bounds suit a joint
+bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2.  Filters
+start from the default prior (no ground truth; the chain hangs at rest at the start).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import calibrate_with_reference
+from ..errors import InputError
+from ..estimators import filter, make_filter
+from ..io.raw import RawFormat, SensorMapping, read_raw
+from ..io.resample import uniform_grid
+from ..metrics import evaluate
+from ..model import LimbModel, Sensor
+from ..model.kinematics import STATE_NAMES
+from ..reference import angles_from_quaternions, kinematics, quaternions_on_grid
+
+TRIALS = [(t, k) for t in ("03", "04", "05") for k in (1, 2, 3)]
+RATE = 50.0
+BOUNDS = ((-np.pi, -25.0, -400.0, -np.pi, -25.0, -400.0), (np.pi, 25.0, 400.0, np.pi, 25.0, 400.0))
+Q = (1e-4, 1e-2, 100.0)   # the pendulum's accelerations are larger than an arm's
+# columns of the RepoIMU files (1-based): time, quaternion w x y z, acc x y z, gyro x y z
+ACC, GYR = (6, 7), (11,)
+SIGNS = (-1.0, -1.0)      # sensor +x points up towards the pivot: the model's x points away
+
+
+def _acc(name, segment):
+    return Sensor(name, "accelerometer", segment, 0.15, 0.05)
+
+
+CONFIGS = {
+    "DA": (_acc("acc1", "upper"), _acc("acc2", "forearm")),
+    "IAG": (_acc("acc2", "forearm"), Sensor("gyr2", "gyroscope", "forearm", 0.0, 1e-3)),
+    "IA": (_acc("acc2", "forearm"),),
+}
+SEGMENT_OF = {"acc1": 1, "acc2": 2, "gyr2": 2}
+
+
+def _read_quaternions(path):
+    import pandas as pd
+
+    df = pd.read_csv(path, sep=";", skiprows=2, header=None, engine="python")
+    t = pd.to_numeric(df[0], errors="coerce").to_numpy(float)
+    q = df[[1, 2, 3, 4]].apply(pd.to_numeric, errors="coerce").to_numpy(float)
+    return t, q
+
+
+def trial_data(folder, test, trial, config):
+    """(model, grid, Z, truth) of one trial and configuration."""
+    folder = Path(folder)
+    files = {s: folder / f"Pendulum_Test{test}_Trial{trial}_Segment_{s}.csv" for s in (1, 2)}
+    for f in files.values():
+        if not f.exists():
+            raise InputError(f"{f}: file not found")
+    (t1, q1), (t2, q2) = _read_quaternions(files[1]), _read_quaternions(files[2])
+    grid = uniform_grid(max(t1[0], t2[0]), min(t1[-1], t2[-1]), RATE)
+    p1, p2, _ = angles_from_quaternions(quaternions_on_grid(t1, q1, grid), quaternions_on_grid(t2, q2, grid),
+                                        axis=(0.0, 0.0, 1.0))
+    truth = kinematics(p1, p2, RATE)
+    model = LimbModel(sensors=CONFIGS[config], upper_length=0.2, q=Q * 2, lower=BOUNDS[0],
+                      upper=BOUNDS[1], name=f"pendulum-{config}")
+    cols = []
+    for s in model.sensors:
+        one = LimbModel(sensors=(s,), name=s.name)
+        fmt = RawFormat(delimiter=";", header_rows=2, time_column=1, rate=RATE, max_gap=0.1,
+                        sensors=(SensorMapping(s.name, s.kind, ACC if s.kind == "accelerometer" else GYR,
+                                               SIGNS if s.kind == "accelerometer" else (1.0,),
+                                               1.0, 0.0),))
+        _, Zs, _ = read_raw(files[SEGMENT_OF[s.name]], fmt, one, warn=lambda m: None, grid=grid)
+        cols.append(Zs)
+    return model, grid, np.column_stack(cols), truth
+
+
+def _apply_tilts(Z, model, tilts):
+    """Readings rotated by the fitted tilts into the model's axes (f = R(tau) m)."""
+    Z = Z.copy()
+    c = 0
+    for s in model.sensors:
+        tau = tilts.get(s.name, 0.0)
+        if s.kind == "accelerometer" and tau:
+            x, y = Z[:, c].copy(), Z[:, c + 1].copy()
+            Z[:, c], Z[:, c + 1] = np.cos(tau) * x - np.sin(tau) * y, np.sin(tau) * x + np.cos(tau) * y
+        c += len(s.channels)
+    return Z
+
+
+def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), configs=("DA", "IAG", "IA"),
+        seed=0, progress=None):
+    """{config: {"calibration": report, method: [scores per trial]}}."""
+    results = {}
+    for cfg in configs:
+        model, grid, Z, truth = trial_data(folder, *TRIALS[0], cfg)
+        cal = calibrate_with_reference(model, grid, Z, truth, sync_max_s=0.3)
+        cmodel = replace(cal.model, name=model.name)
+        results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
+        for test, trial in TRIALS:
+            m0, g, Zt, Xt = trial_data(folder, test, trial, cfg)
+            Zt = _apply_tilts(Zt, cmodel, cal.tilts)
+            off = calibrate_with_reference(cmodel, g, Zt, Xt, sync_max_s=0.3).offset_s
+            Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan)
+                                  for k in range(6)])
+            for meth in methods:
+                res = filter(make_filter(meth, cmodel, n_particles=particles, seed=seed), g, Zt)
+                results[cfg][meth].append(evaluate(res.mean, Xs, res.sd))
+                if progress:
+                    progress(f"{cfg} Test{test} Trial{trial} {meth}")
+    return results
+
+
+def format_results(results, particles) -> str:
+    lines = [f"RepoIMU pendulum, Tests 03-05 (9 trials), {particles} particles: normalised error "
+             "(mean over trials; paper's Tables 7/8 layout)",
+             f"{'config':<7}{'method':<8}" + "".join(f"{c:>10}" for c in STATE_NAMES)
+             + f"{'cover1 φ1':>11}{'cover1 φ2':>11}"]
+    for cfg, r in results.items():
+        for meth, runs in r.items():
+            if meth == "calibration":
+                continue
+            sc = np.array([[x["score"][c] for c in STATE_NAMES] for x in runs])
+            cv = np.array([[x["cover1"]["phi1"], x["cover1"]["phi2"]] for x in runs])
+            lines.append(f"{cfg:<7}{meth:<8}" + "".join(f"{v:>10.4f}" for v in sc.mean(axis=0))
+                         + f"{cv[:, 0].mean():>11.2f}{cv[:, 1].mean():>11.2f}")
+    lines.append("calibration (first trial):")
+    for cfg, r in results.items():
+        lines.append(f"[{cfg}] " + r["calibration"].replace("\n", "\n      "))
+    return "\n".join(lines)

@@ -1,0 +1,66 @@
+"""Calibration recovers known geometry on simulated data (noise, a misplaced, turned sensor)."""
+import numpy as np
+import pytest
+
+from limbkin.calibration import calibrate_at_rest, calibrate_with_reference, layout_toml
+from limbkin.errors import InputError
+from limbkin.model import LimbModel, Sensor, model_from_toml
+from limbkin.simulate import simulate
+
+
+def turned(Z2, tau):
+    c, s = np.cos(tau), np.sin(tau)          # readings of a sensor turned by tau: R(-tau) f
+    return np.column_stack([c * Z2[:, 0] + s * Z2[:, 1], -s * Z2[:, 0] + c * Z2[:, 1]])
+
+
+def test_geometry_tilt_and_noise_recovered_with_a_reference():
+    true = LimbModel(sensors=(Sensor("a1", "accelerometer", "forearm", 0.13, 0.0036),
+                              Sensor("a2", "accelerometer", "forearm", 0.27, 0.0036)),
+                     upper_length=0.33, name="true")
+    rec = simulate(true, 40.0, 50.0, seed=2)
+    Z = rec.Z.copy()
+    Z[:, 2:4] = turned(Z[:, 2:4], 0.12)       # a2 mounted 6.9 deg off
+    declared = LimbModel.preset("I2A")        # L 0.30, distances 0.10 / 0.25
+    cal = calibrate_with_reference(declared, rec.time, Z, rec.truth)
+    m = cal.model
+    assert m.upper_length == pytest.approx(0.33, abs=0.01)
+    assert m.sensors[0].distance == pytest.approx(0.13, abs=0.01)
+    assert m.sensors[1].distance == pytest.approx(0.27, abs=0.01)
+    assert cal.tilts["acc22"] == pytest.approx(0.12, abs=0.01)
+    assert abs(cal.tilts["acc21"]) < 0.01
+    for s in m.sensors:
+        assert s.noise_var == pytest.approx(0.0036, rel=0.15)
+    assert "L = 0.33" in cal.report()
+
+
+def test_reference_time_offset_is_found_and_removed():
+    m = LimbModel.preset("I2A")
+    rec = simulate(m, 30.0, 50.0, seed=3)
+    shift = 0.08                              # the reference lags the sensors by 80 ms
+    X = np.column_stack([np.interp(rec.time - shift, rec.time, rec.truth[:, k]) for k in range(6)])
+    cal = calibrate_with_reference(m, rec.time, rec.Z, X, sync_max_s=0.5)
+    assert cal.offset_s == pytest.approx(-shift, abs=0.01)
+    assert cal.model.sensors[1].distance == pytest.approx(0.25, abs=0.01)
+
+
+def test_rest_calibration_gives_tilt_and_noise(tmp_path):
+    m = LimbModel.preset("I2A")
+    n = 500
+    Z = np.tile([-m.gravity, 0.0, -m.gravity, 0.0], (n, 1))
+    Z[:, 2:4] = turned(Z[:, 2:4], -0.2)
+    Z += np.random.default_rng(0).normal(scale=0.05, size=Z.shape)
+    cal = calibrate_at_rest(m, np.arange(n) * 0.02, Z)
+    assert cal.tilts["acc22"] == pytest.approx(-0.2, abs=0.01)
+    assert cal.model.sensors[0].noise_var == pytest.approx(0.0025, rel=0.2)
+    text = layout_toml(cal)
+    (tmp_path / "c.toml").write_text(text)
+    again = model_from_toml(tmp_path / "c.toml")
+    assert again.sensors[0].noise_var == pytest.approx(cal.model.sensors[0].noise_var, rel=1e-5)
+
+
+def test_no_rest_phase_is_an_input_error():
+    m = LimbModel.preset("I2A")
+    rec = simulate(m, 10.0, 50.0, seed=1)
+    Z = rec.Z + 3.0
+    with pytest.raises(InputError, match="no rest phase"):
+        calibrate_at_rest(m, rec.time, Z)
