@@ -145,3 +145,42 @@ def test_a_converted_recording_is_read_as_such_with_the_mapping_layout(tmp_path)
     assert main(["convert", str(raw), "--layout", str(lay), "-o", str(out)]) == 0
     assert main(["estimate", str(out), "--layout", str(lay), "--particles", "100",
                  "-o", str(tmp_path / "est.csv")]) == 0
+
+
+def test_bids_motion_tsv_as_input(tmp_path):
+    import pandas as pd
+
+    m = LimbModel.preset("I2A")
+    rec = simulate(m, 4.0, 50.0, 2)
+    cols = {"wrist_ACC_x": -rec.Z[:, 2] / G0, "wrist_ACC_y": rec.Z[:, 3] / G0, "wrist_ACC_z": 0.0}
+    tsv = tmp_path / "sub-01_task-t_tracksys-imu_motion.tsv"
+    pd.DataFrame(cols).to_csv(tsv, sep="\t", index=False)
+    (tmp_path / "sub-01_task-t_tracksys-imu_motion.json").write_text('{"SamplingFrequency": 50}')
+    lay = tmp_path / "b.toml"
+    lay.write_text('upper_length = 0.3\n[recording]\nformat = "bids"\n[[sensors]]\nname = "acc22"\n'
+                   'type = "accelerometer"\nsegment = "forearm"\ndistance = 0.25\nnoise_var = 0.0036\n'
+                   'columns = ["wrist_ACC_x", "wrist_ACC_y"]\nsigns = [-1, 1]\nunit = "g"\n')
+    model = LimbModel.load(lay)
+    t, Z, _ = read_raw(tsv, format_from_toml(lay), model, warn=lambda s: None)
+    np.testing.assert_allclose(t, rec.time, atol=1e-12)
+    np.testing.assert_allclose(Z, rec.Z[:, 2:4], rtol=1e-7, atol=1e-7)
+    lay.write_text(lay.read_text().replace('format = "bids"', 'format = "bids"\ntime_column = 1'))
+    with pytest.raises(InputError, match="not used with format = 'bids'"):
+        format_from_toml(lay)
+
+
+def test_merge_puts_two_sensors_on_one_time_base(tmp_path):
+    from limbkin.io import write_recording
+
+    m = LimbModel.preset("DA")
+    rec = simulate(m, 5.0, 50.0, 1)
+    write_recording(tmp_path / "a.csv", rec.time, rec.Z[:, :2], m.channels[:2])
+    t2 = rec.time + 0.004                       # the other IMU's clock, 4 ms later
+    Z2 = np.column_stack([np.interp(t2, rec.time, rec.Z[:, k]) for k in (2, 3)])
+    write_recording(tmp_path / "b.csv", t2, Z2, m.channels[2:])
+    assert main(["merge", str(tmp_path / "a.csv"), str(tmp_path / "b.csv"), "-o", str(tmp_path / "m.csv")]) == 0
+    t, Z = read_recording(tmp_path / "m.csv", m.channels)
+    np.testing.assert_allclose(t, rec.time)
+    ok = np.isfinite(Z).all(axis=1)
+    assert ok[1:].all() and not ok[0]          # before b's first sample: missing, flagged
+    np.testing.assert_allclose(Z[1:], rec.Z[1:], atol=0.5)

@@ -203,6 +203,15 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--particles", type=_positive_int, default=3000)
     pe.add_argument("--json", help="also write the per-trial scores to this JSON file")
 
+    mg = sub.add_parser("merge", help="merge recording CSVs of different sensors onto one time base",
+                        **_fmt("Merge recording CSVs (e.g. one per IMU, each from `limbkin convert`) "
+                               "into one: the first file's time stamps are the time base; every "
+                               "other file's channels are interpolated onto it, and samples farther "
+                               "than --max-gap from that file's own samples are missing."))
+    mg.add_argument("recordings", nargs="+", help="recording CSVs with distinct channel names")
+    mg.add_argument("--max-gap", type=_positive_float, default=0.1, help="seconds (default 0.1)")
+    mg.add_argument("-o", "--output", required=True, help="merged recording CSV")
+
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
     d.add_argument("-o", "--output", required=True, help="image to write (.png, .svg)")
@@ -527,6 +536,35 @@ def cmd_pendulum(a):
         Path(a.json).write_text(json.dumps(res, indent=1, default=float))
 
 
+def cmd_merge(a):
+    import numpy as np
+
+    from ..errors import InputError
+    from ..io import read_recording, write_recording
+    from ..io.resample import to_uniform
+
+    base_t, names, cols = None, [], []
+    for path in a.recordings:
+        with open(path) as fh:
+            header = [c.strip() for c in fh.readline().split(",")]
+        chans = header[1:]
+        dup = set(chans) & set(names)
+        if dup:
+            raise InputError(f"{path}: channel {sorted(dup)[0]!r} also comes from an earlier file")
+        t, Z = read_recording(path, chans, warn=lambda m: None)
+        if base_t is None:
+            base_t = t
+            cols.append(Z)
+        else:
+            V, _ = to_uniform(t, Z, base_t, a.max_gap) if len(t) > 1 else (np.full((len(base_t), Z.shape[1]), np.nan), None)
+            cols.append(V)
+        names += chans
+    Z = np.column_stack(cols)
+    write_recording(a.output, base_t, Z, names)
+    miss = int(np.isnan(Z).any(axis=1).sum())
+    print(f"wrote {a.output} ({len(base_t)} samples, {', '.join(names)}; {miss} with missing channels)")
+
+
 def cmd_export(a):
     from ..io import read_states, write_mot
 
@@ -574,7 +612,7 @@ COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
             "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert,
             "reference": cmd_reference, "calibrate": cmd_calibrate,
-            "pendulum": cmd_pendulum}
+            "pendulum": cmd_pendulum, "merge": cmd_merge}
 
 
 def main(argv=None) -> int:

@@ -6,6 +6,8 @@ The layout TOML may carry, besides the model (see :mod:`limbkin.model.limb`):
 .. code-block:: toml
 
     [recording]                 # how to read a raw file
+    format = "table"            # or "bids": a BIDS *_motion.tsv (tab-separated, one header
+                                # line, time from the SamplingFrequency of its JSON)
     delimiter = ";"             # default ","; "\\t" for TSV
     header_rows = 2             # lines before the data (default 1)
     time_column = 1             # 1-based column number, or a header name of the last header line
@@ -53,7 +55,7 @@ from .resample import to_uniform, uniform_grid
 G0 = 9.80665
 UNITS = {"accelerometer": {"m/s^2": 1.0, "g": G0}, "gyroscope": {"rad/s": 1.0, "deg/s": math.pi / 180}}
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
-RECORDING_KEYS = {"delimiter", "header_rows", "time_column", "time_unit", "rate", "max_gap"}
+RECORDING_KEYS = {"format", "delimiter", "header_rows", "time_column", "time_unit", "rate", "max_gap"}
 SENSOR_MAPPING_KEYS = {"columns", "signs", "unit", "tilt"}
 
 
@@ -69,6 +71,7 @@ class SensorMapping:
 
 @dataclass(frozen=True)
 class RawFormat:
+    bids: bool = False        # BIDS motion TSV: tab-separated, one header line, no time column
     delimiter: str = ","
     header_rows: int = 1
     time_column: object = 1
@@ -97,7 +100,15 @@ def format_from_dict(doc: dict, source: str) -> RawFormat | None:
     extra = sorted(set(rec) - RECORDING_KEYS)
     if extra:
         raise InputError(f"{source}: recording: unknown key '{extra[0]}' (allowed: {', '.join(sorted(RECORDING_KEYS))})")
-    delim = rec.get("delimiter", ",")
+    layout_format = rec.get("format", "table")
+    if layout_format not in ("table", "bids"):
+        raise InputError(f"{source}: recording.format: expected 'table' or 'bids', got {layout_format!r}")
+    if layout_format == "bids":
+        clash = sorted({"delimiter", "header_rows", "time_column", "time_unit"} & set(rec))
+        if clash:
+            raise InputError(f"{source}: recording.{clash[0]}: not used with format = 'bids' (tab-"
+                             "separated, one header line, time from the sampling frequency)")
+    delim = rec.get("delimiter", "\t" if layout_format == "bids" else ",")
     if not isinstance(delim, str) or len(delim) != 1:
         raise InputError(f"{source}: recording.delimiter: expected one character, got {delim!r}")
     hdr = rec.get("header_rows", 1)
@@ -140,8 +151,9 @@ def format_from_dict(doc: dict, source: str) -> RawFormat | None:
             raise InputError(f"{w}.tilt: only accelerometers have an in-plane tilt")
         sensors.append(SensorMapping(s["name"], kind, cols, tuple(float(v) for v in signs),
                                      UNITS[kind][unit], float(tilt)))
-    return RawFormat(delim, hdr, tcol, TIME_UNITS[tu], None if rate is None else float(rate),
-                     None if gap is None else float(gap), tuple(sensors))
+    return RawFormat(layout_format == "bids", delim, hdr, tcol, TIME_UNITS[tu],
+                     None if rate is None else float(rate), None if gap is None else float(gap),
+                     tuple(sensors))
 
 
 def format_from_toml(path) -> RawFormat | None:
@@ -202,8 +214,13 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
             raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {idx + 1} ({what}): value missing")
         return vals
 
-    ti = _resolve(fmt.time_column, header, path, "recording.time_column")
-    t = column(ti, "time", allow_missing=False) * fmt.time_scale
+    if fmt.bids:
+        from ..reference.readers import bids_time
+
+        t, ti = bids_time(path, len(df)), 0
+    else:
+        ti = _resolve(fmt.time_column, header, path, "recording.time_column")
+        t = column(ti, "time", allow_missing=False) * fmt.time_scale
     d = np.diff(t)
     if (d <= 0).any():
         i = int(np.argmax(d <= 0)) + 1
