@@ -136,3 +136,37 @@ def test_reference_commands_on_synthetic_files(tmp_path):
     tt, X, _ = read_states(out2)
     np.testing.assert_allclose(X[:, 0], PHI1 - PHI1[0], atol=1e-6)
     np.testing.assert_allclose(X[:, 3], PHI2 - PHI2[0], atol=1e-6)
+
+
+def test_c3d_round_trip_through_the_c3d_library(tmp_path):
+    import c3d
+
+    from limbkin.cli.main import main
+    from limbkin.io import read_states
+    from limbkin.reference.readers import read_c3d
+
+    S = np.column_stack([np.zeros(T), np.zeros(T), np.full(T, 1400.0)])      # mm, as C3D files
+    E = S + 300 * np.column_stack([np.sin(PHI1), np.zeros(T), -np.cos(PHI1)])
+    th = PHI1 + PHI2
+    W = E + 250 * np.column_stack([np.sin(th), np.zeros(T), -np.cos(th)])
+    w = c3d.Writer(point_rate=100.0)
+    for k in range(T):
+        pts = np.zeros((3, 5))
+        pts[:, :3] = [S[k], E[k], W[k]]
+        if k == 7:
+            pts[1, 3] = -1.0                                             # elbow not seen
+        w.add_frames([(pts, np.array([]))])
+    w.set_point_labels(["SHO", "ELB", "WRI"])
+    path = tmp_path / "arm.c3d"
+    with open(path, "wb") as fh:
+        w.write(fh)
+    t_, pts = read_c3d(path)
+    assert t_[1] == pytest.approx(0.01) and set(pts) == {"SHO", "ELB", "WRI"}
+    np.testing.assert_allclose(pts["WRI"][3], W[3], rtol=1e-5)
+    assert np.isnan(pts["ELB"][7]).all()
+    out = tmp_path / "truth.csv"
+    assert main(["reference", "markers", str(path), "--shoulder", "SHO", "--elbow", "ELB",
+                 "--wrist", "WRI", "-o", str(out)]) == 0
+    _, X, _ = read_states(out)
+    np.testing.assert_allclose(X[:, 0], PHI1, atol=1e-3)       # the gap at frame 7 filled
+    np.testing.assert_allclose(np.delete(X[:, 0], 7), np.delete(PHI1, 7), atol=1e-6)

@@ -157,8 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     rsub = rf.add_subparsers(dest="source", metavar="SOURCE")
     rsub.required = True
     mk = rsub.add_parser("markers", help="shoulder, elbow and wrist markers (CSV, TSV or BIDS motion TSV)")
-    mk.add_argument("file", help="marker table: columns NAME_POS_x/y/z or NAME_x/y/z; a BIDS "
-                    "*_motion.tsv takes its time base from its JSON / channels table")
+    mk.add_argument("file", help="a C3D file, or a marker table: columns NAME_POS_x/y/z or "
+                    "NAME_x/y/z; a BIDS *_motion.tsv takes its time base from its JSON / channels table")
     mk.add_argument("--shoulder", required=True)
     mk.add_argument("--elbow", required=True)
     mk.add_argument("--wrist", required=True)
@@ -437,7 +437,15 @@ def cmd_reference(a):
     from ..reference import angles_from_markers, angles_from_quaternions, kinematics
     from ..reference.readers import bids_time, marker, read_table
 
-    if a.source == "markers":
+    if a.source == "markers" and a.file.lower().endswith(".c3d"):
+        from ..reference.readers import read_c3d
+
+        t, pts = read_c3d(a.file)
+        for n in (a.shoulder, a.elbow, a.wrist):
+            if n not in pts:
+                raise InputError(f"{a.file}: no marker {n!r} (labels: {', '.join(pts)})")
+        S, E, W = (pts[n] for n in (a.shoulder, a.elbow, a.wrist))
+    elif a.source == "markers":
         df = read_table(a.file)
         if a.file.endswith("_motion.tsv"):
             t = bids_time(a.file, len(df))
@@ -446,6 +454,7 @@ def cmd_reference(a):
         else:
             raise InputError(f"{a.file}: no time column {a.time_column!r} (not a BIDS *_motion.tsv)")
         S, E, W = (marker(df, n, a.file) for n in (a.shoulder, a.elbow, a.wrist))
+    if a.source == "markers":
         p1, p2, info = angles_from_markers(S, E, W, _vec3(a.vertical, "--vertical"),
                                            _vec3(a.forward, "--forward") if a.forward else None,
                                            a.max_gap)

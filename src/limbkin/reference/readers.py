@@ -3,6 +3,10 @@
 BIDS motion (``*_motion.tsv`` with its ``*_channels.tsv`` / ``*_motion.json``): the TSV has
 no time column; time is ``k / SamplingFrequency`` (from the JSON, else the channels table).
 Marker position columns are found as ``NAME_POS_x`` (BIDS) or ``NAME_x``.
+
+C3D (the motion-capture binary standard) through the maintained pure-Python ``c3d``
+package: marker labels, the point rate, and each frame's positions; a marker whose
+residual is negative in a frame (the C3D convention for "not seen") is missing there.
 """
 from __future__ import annotations
 
@@ -55,3 +59,28 @@ def marker(df, name, path):
         if all(c in df.columns for c in cols):
             return df[cols].apply(pd.to_numeric, errors="coerce").to_numpy(float)
     raise InputError(f"{path}: marker {name!r}: expected columns {name}_POS_x/y/z or {name}_x/y/z")
+
+
+def read_c3d(path):
+    """(time (T,), {label: positions (T, 3)}) of a C3D file's markers."""
+    import warnings
+
+    import c3d
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: file not found")
+    try:
+        with open(path, "rb") as fh, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = c3d.Reader(fh)
+            labels = [str(lab).strip() for lab in r.point_labels]
+            frames = [pts.copy() for _, pts, _ in r.read_frames()]
+            rate = float(r.point_rate)
+    except (ValueError, EOFError, OSError, KeyError) as e:
+        raise InputError(f"{path}: not a readable C3D file ({e})") from None
+    if not frames:
+        raise InputError(f"{path}: the C3D file holds no frames")
+    P = np.stack(frames)                          # (T, markers, 5): x y z residual cameras
+    P[P[:, :, 3] < 0, :3] = np.nan
+    return np.arange(len(frames)) / rate, {lab: P[:, i, :3] for i, lab in enumerate(labels)}
