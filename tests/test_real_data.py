@@ -43,3 +43,15 @@ def test_walking_markers_give_an_arm_plane():
     assert ok.mean() > 0.3
     # while walking the upper arm swings within about +-45 deg and the elbow stays flexed
     assert np.nanmax(np.abs(p1)) < 1.2 and np.nanmedian(p2) > 0
+
+
+@needs_walk
+def test_walking_experiment_runs_and_reports_the_unit_defect():
+    from limbkin.experiments.walking import run
+
+    r = run(WALK, particles=300, methods=("c-erpf",))
+    assert set(r["axes"]) == {"upper", "forearm"}
+    s = r["IA"]["c-erpf"]["scores"]
+    assert s["n"] > 200 and np.isfinite(list(s["score"].values())).all()
+    # the forearm accelerometer fits far better than the 9.8-fold error a wrong unit would give
+    assert r["axes"]["forearm"]["rms"] < 5.0

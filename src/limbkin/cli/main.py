@@ -212,6 +212,15 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--max-gap", type=_positive_float, default=0.1, help="seconds (default 0.1)")
     mg.add_argument("-o", "--output", required=True, help="merged recording CSV")
 
+    wk = sub.add_parser("walking", help="results on the walking person (BIDS, markers + IMUs), exploratory",
+                        **_fmt("Right arm of participant pp003 walking over obstacles (Warmerdam et al., "
+                               "Sensors 2021; BIDS motion): marker reference, accelerometer axes and "
+                               "geometry by calibration, systems aligned by the calibration's offset; "
+                               "IA and DA with EKF, C-EKF, ERPF and C-ERPF."))
+    wk.add_argument("--data", default="../shared/data/warmerdam_pp003", help="the BIDS folder")
+    wk.add_argument("--particles", type=_positive_int, default=3000)
+    wk.add_argument("--plot", help="write the IA C-ERPF estimate against the reference to this image")
+
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
     d.add_argument("-o", "--output", required=True, help="image to write (.png, .svg)")
@@ -574,6 +583,31 @@ def cmd_merge(a):
     print(f"wrote {a.output} ({len(base_t)} samples, {', '.join(names)}; {miss} with missing channels)")
 
 
+def cmd_walking(a):
+    from ..experiments.walking import run
+    from ..model.kinematics import STATE_NAMES
+
+    r = run(a.data, particles=a.particles)
+    print(f"walking person (pp003, obstacleHigh), right arm, {a.particles} particles: normalised error")
+    print("accelerometer axes chosen: " + ", ".join(f"{k} {v['axes']} (residual {v['rms']:.2f} m/s^2)"
+                                                      for k, v in r["axes"].items()))
+    print(f"{'config':<7}{'method':<8}" + "".join(f"{c:>10}" for c in STATE_NAMES) + f"{'cover1 φ1':>11}{'cover1 φ2':>11}")
+    for cfg in ("IA", "DA"):
+        for meth in ("ekf", "c-ekf", "erpf", "c-erpf"):
+            s = r[cfg][meth]["scores"]
+            print(f"{cfg:<7}{meth:<8}" + "".join(f"{s['score'][c]:>10.3f}" for c in STATE_NAMES)
+                  + f"{s['cover1']['phi1']:>11.2f}{s['cover1']['phi2']:>11.2f}")
+    for cfg in ("IA", "DA"):
+        print(f"[{cfg}] " + r[cfg]["calibration"].replace("\n", "\n      "))
+    if a.plot:
+        from ..plotting import plot_estimate
+
+        res, X = r["IA"]["c-erpf"]["result"], r["IA"]["c-erpf"]["truth"]
+        plot_estimate(a.plot, res.time, res.mean, res.sd, X,
+                      title="walking, right arm, IA (forearm accelerometer), C-ERPF vs markers")
+        print(f"wrote {a.plot}")
+
+
 def cmd_export(a):
     from ..io import read_states, write_mot
 
@@ -621,7 +655,8 @@ COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
             "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert,
             "reference": cmd_reference, "calibrate": cmd_calibrate,
-            "pendulum": cmd_pendulum, "merge": cmd_merge}
+            "pendulum": cmd_pendulum, "merge": cmd_merge,
+            "walking": cmd_walking}
 
 
 def main(argv=None) -> int:

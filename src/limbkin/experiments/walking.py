@@ -1,0 +1,106 @@
+"""Results on one person walking (Warmerdam et al., Sensors 2021; BIDS example
+motion_systemvalidation, participant pp003, task obstacleHigh).
+
+Reference: right shoulder, lateral elbow and wrist markers (Qualisys, BIDS motion TSV) ->
+:func:`limbkin.reference.angles_from_markers` at 50 Hz.  Sensors: the right upper-arm and
+forearm IMUs' accelerometers (Noraxon, BIDS motion TSV), read in g although the channel
+table says m/s^2 (the reader's unit check flags it).  The IMUs' axes relative to the arm's
+plane are not documented: for each accelerometer the pair of axes (and handedness) whose
+calibration against the reference leaves the smallest residual is used, the in-plane tilt,
+distance and L come from :func:`limbkin.calibration.calibrate_with_reference`, and the two
+systems (no common clock; 7.98 s and 7.23 s long) are aligned by the offset that
+calibration finds (searched within +-1.5 s).  Configurations: IA (forearm accelerometer) and
+DA (upper arm + forearm).  What limits it: the shoulder is not fixed (the walker's trunk
+accelerates the whole arm, which the model attributes to the joints), the arm moves out of
+one plane, and the recording is short (7 s).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import calibrate_with_reference
+from ..estimators import filter, make_filter
+from ..io.raw import G0
+from ..metrics import evaluate
+from ..model import LimbModel, Sensor
+from ..reference import angles_from_markers, kinematics
+from ..reference.readers import bids_time, marker, read_table
+
+RATE = 50.0
+SENSORS = {"upper": "rightUpperArm", "forearm": "rightForeArm"}
+
+
+def _on_grid(t, V, grid):
+    return np.column_stack([np.interp(grid, t, V[:, k], left=np.nan, right=np.nan) for k in range(V.shape[1])])
+
+
+def load(folder):
+    folder = Path(folder)
+    omc = next(folder.glob("*tracksys-omc_motion.tsv"))
+    imu = next(folder.glob("*tracksys-imu_motion.tsv"))
+    dm, di = read_table(omc), read_table(imu)
+    tm, ti = bids_time(omc, len(dm)), bids_time(imu, len(di))
+    p1, p2, info = angles_from_markers(*(marker(dm, n, omc) for n in ("rSho", "rElbl", "rWrr")))
+    grid = np.arange(0.0, ti[-1], 1.0 / RATE)
+    ref = kinematics(np.interp(grid, tm, p1, left=np.nan, right=np.nan),
+                     np.interp(grid, tm, p2, left=np.nan, right=np.nan), RATE)
+    acc = {seg: _on_grid(ti, di[[f"{name}_ACC_{a}" for a in "xyz"]].to_numpy(float) * G0, grid)
+           for seg, name in SENSORS.items()}
+    return grid, ref, acc
+
+
+def _best_axes(segment, A, grid, ref, L0=0.30):
+    """The in-plane axes (pair, handedness) of a 3-axis accelerometer that fit best."""
+    best = None
+    for (i, j), sgn in product(((0, 1), (0, 2), (1, 2)), (1.0, -1.0)):
+        s = Sensor("acc", "accelerometer", segment, 0.2, 0.05)
+        m = LimbModel(sensors=(s,), upper_length=L0, name="probe")
+        Z = np.column_stack([A[:, i], sgn * A[:, j]])
+        try:
+            cal = calibrate_with_reference(m, grid, Z, ref, sync_max_s=1.5)
+        except Exception:  # noqa: BLE001 - a candidate that cannot be fitted is skipped
+            continue
+        r = float(np.mean(list(cal.rms.values())))
+        if best is None or r < best[0]:
+            best = (r, (i, j, sgn), cal)
+    return best
+
+
+def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), seed=0):
+    grid, ref, acc = load(folder)
+    axes = {seg: _best_axes(seg, acc[seg], grid, ref) for seg in SENSORS}
+    out = {"axes": {seg: {"axes": "xyz"[a[1][0]] + ("+" if a[1][2] > 0 else "-") + "xyz"[a[1][1]],
+                          "rms": a[0], "offset_s": a[2].offset_s} for seg, a in axes.items()}}
+    for cfg, segs in (("IA", ("forearm",)), ("DA", ("upper", "forearm"))):
+        sensors, cols = [], []
+        for seg in segs:
+            i, j, sgn = axes[seg][1]
+            sensors.append(Sensor(f"acc_{seg}", "accelerometer", seg, 0.2, 0.05))
+            cols += [acc[seg][:, i], sgn * acc[seg][:, j]]
+        model = LimbModel(sensors=tuple(sensors), upper_length=0.30, name=f"walk-{cfg}")
+        Z = np.column_stack(cols)
+        # the systems' offset: the forearm's (its fit is the tighter), refined within +-0.1 s
+        off0 = axes["forearm"][2].offset_s
+        ref0 = np.column_stack([np.interp(grid - off0, grid, ref[:, k], left=np.nan, right=np.nan)
+                                for k in range(6)])
+        cal = calibrate_with_reference(model, grid, Z, ref0, sync_max_s=0.1)
+        cal = replace(cal, offset_s=cal.offset_s + off0)
+        # rotate by the fitted tilts, shift the reference by the offset
+        c = 0
+        for s in model.sensors:
+            tau = cal.tilts[s.name]
+            x, y = Z[:, c].copy(), Z[:, c + 1].copy()
+            Z[:, c], Z[:, c + 1] = np.cos(tau) * x - np.sin(tau) * y, np.sin(tau) * x + np.cos(tau) * y
+            c += 2
+        X = np.column_stack([np.interp(grid - cal.offset_s, grid, ref[:, k], left=np.nan, right=np.nan)
+                             for k in range(6)])
+        cm = replace(cal.model, name=model.name)
+        out[cfg] = {"calibration": cal.report()}
+        for meth in methods:
+            res = filter(make_filter(meth, cm, n_particles=particles, seed=seed), grid, Z)
+            out[cfg][meth] = {"scores": evaluate(res.mean, X, res.sd), "result": res, "truth": X}
+    return out
