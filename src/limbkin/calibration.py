@@ -29,6 +29,7 @@ from scipy.optimize import least_squares
 
 from .errors import InputError
 from .model import LimbModel
+from .model.kinematics import rotate
 from .reference import time_offset
 
 
@@ -54,9 +55,20 @@ class Calibration:
 
 
 def _rot(z2, tau):
-    """R(-tau) applied to (T, 2) model-axis readings."""
-    c, s = np.cos(tau), np.sin(tau)
-    return np.column_stack([c * z2[:, 0] + s * z2[:, 1], -s * z2[:, 0] + c * z2[:, 1]])
+    """What a sensor turned by tau reads: R(-tau) applied to (T, 2) model-axis values."""
+    return rotate(z2, -tau)
+
+
+def apply_tilts(Z, model: LimbModel, tilts: dict):
+    """Readings (T, m) turned by fitted tilts into the model's axes (each accelerometer's
+    two channels rotated by its tilt; see :func:`limbkin.model.kinematics.rotate`)."""
+    Z = np.array(Z, float, copy=True)
+    c = 0
+    for s in model.sensors:
+        if s.kind == "accelerometer":
+            Z[:, c:c + 2] = rotate(Z[:, c:c + 2], tilts.get(s.name, 0.0))
+        c += len(s.channels)
+    return Z
 
 
 def _shift(X, t, off):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration import calibrate_with_reference
+from ..calibration import apply_tilts, calibrate_with_reference
 from ..errors import InputError
 from ..estimators import filter, make_filter
 from ..io.raw import RawFormat, SensorMapping, read_raw
@@ -86,19 +86,6 @@ def trial_data(folder, test, trial, config):
     return model, grid, np.column_stack(cols), truth
 
 
-def _apply_tilts(Z, model, tilts):
-    """Readings rotated by the fitted tilts into the model's axes (f = R(tau) m)."""
-    Z = Z.copy()
-    c = 0
-    for s in model.sensors:
-        tau = tilts.get(s.name, 0.0)
-        if s.kind == "accelerometer" and tau:
-            x, y = Z[:, c].copy(), Z[:, c + 1].copy()
-            Z[:, c], Z[:, c + 1] = np.cos(tau) * x - np.sin(tau) * y, np.sin(tau) * x + np.cos(tau) * y
-        c += len(s.channels)
-    return Z
-
-
 def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), configs=("DA", "IAG", "IA"),
         seed=0, progress=None):
     """{config: {"calibration": report, method: [scores per trial]}}."""
@@ -110,7 +97,7 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), conf
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
             m0, g, Zt, Xt = trial_data(folder, test, trial, cfg)
-            Zt = _apply_tilts(Zt, cmodel, cal.tilts)
+            Zt = apply_tilts(Zt, cmodel, cal.tilts)
             off = calibrate_with_reference(cmodel, g, Zt, Xt, sync_max_s=0.3).offset_s
             Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan)
                                   for k in range(6)])

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration import calibrate_with_reference
+from ..calibration import apply_tilts, calibrate_with_reference
 from ..estimators import filter, make_filter
 from ..io.raw import G0
 from ..metrics import evaluate
@@ -89,13 +89,8 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), seed
                                 for k in range(6)])
         cal = calibrate_with_reference(model, grid, Z, ref0, sync_max_s=0.1)
         cal = replace(cal, offset_s=cal.offset_s + off0)
-        # rotate by the fitted tilts, shift the reference by the offset
-        c = 0
-        for s in model.sensors:
-            tau = cal.tilts[s.name]
-            x, y = Z[:, c].copy(), Z[:, c + 1].copy()
-            Z[:, c], Z[:, c + 1] = np.cos(tau) * x - np.sin(tau) * y, np.sin(tau) * x + np.cos(tau) * y
-            c += 2
+        # rotate by the fitted tilts (two channels per accelerometer), shift the reference
+        Z = apply_tilts(Z, model, cal.tilts)
         X = np.column_stack([np.interp(grid - cal.offset_s, grid, ref[:, k], left=np.nan, right=np.nan)
                              for k in range(6)])
         cm = replace(cal.model, name=model.name)

@@ -50,6 +50,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..model.kinematics import rotate
 from .resample import to_uniform, uniform_grid
 
 G0 = 9.80665
@@ -244,8 +245,7 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
         idx = [_resolve(c, header, path, f"sensor {name} columns") for c in mp.columns]
         V = np.column_stack([column(i, name, True) for i in idx]) * np.array(mp.signs) * mp.scale
         if mp.kind == "accelerometer":
-            c, sn = math.cos(mp.tilt), math.sin(mp.tilt)
-            V = np.column_stack([c * V[:, 0] - sn * V[:, 1], sn * V[:, 0] + c * V[:, 1]])
+            V = rotate(V, mp.tilt)
             mag = float(np.nanmedian(np.hypot(V[:, 0], V[:, 1])))
             if mp.scale == 1.0 and 0.5 < mag < 2.0:
                 warn(f"{path}: sensor {name}: median in-plane magnitude {mag:.2f} looks like a "

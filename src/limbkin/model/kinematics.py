@@ -59,6 +59,17 @@ def wrap_state(x):
     return x
 
 
+def rotate(xy, angle):
+    """(T, 2) in-plane vectors turned by ``angle`` (rad, from x towards y): R(angle) v.
+
+    A sensor mounted at tilt ``tau`` from its segment's axes reads R(-tau) f for the
+    specific force f in the segment's axes; ``rotate(reading, tau)`` turns it back.
+    """
+    xy = np.asarray(xy, float)
+    c, s = np.cos(angle), np.sin(angle)
+    return np.column_stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]])
+
+
 def accel_upper(x, distance, gravity=GRAVITY):
     """Eq. (3): specific force (N, 2) at ``distance`` m along segment 1, in segment-1 axes."""
     x = np.atleast_2d(x)
