@@ -1,5 +1,4 @@
 """Shared fixtures.  Tests are grouped by topic: model, estimators, simulation, io, cli."""
-import numpy as np
 import pytest
 
 from limbkin.model import LimbModel

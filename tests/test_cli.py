@@ -3,7 +3,6 @@ import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from limbkin.cli.main import main
@@ -107,7 +106,7 @@ def test_bench_prints_the_figures():
 def test_calibrate_command_recovers_a_misplaced_sensor(tmp_path):
     import tomllib
 
-    from limbkin.io import read_recording, write_recording
+    from limbkin.io import write_recording
     from limbkin.model import LimbModel, Sensor
     from limbkin.simulate import simulate
 

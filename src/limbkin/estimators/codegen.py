@@ -76,9 +76,9 @@ def _trig_lines(a: str, ind: str):
 
 def _header(structure, ekf: bool):
     name = "propagate_ekf" if ekf else "propagate_bootstrap"
-    L = [f"@njit(nogil=True)",
+    L = ["@njit(nogil=True)",
          f"def {name}(XT, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,",
-         f"        dist, L, g, epsT, XoutT, logw_out, start, stop):",
+         "        dist, L, g, epsT, XoutT, logw_out, start, stop):",
          f'    """{"C-ERPF / ERPF" if ekf else "Bootstrap"} step for particles [start, stop) '
          f'(layout {structure})."""',
          "    half = 0.5 * dt * dt",
