@@ -5,6 +5,7 @@ import pytest
 from scipy import stats
 
 from limbkin.batch import run_batch
+from limbkin.errors import InputError
 from limbkin.estimators import codegen, fastmath, filter, make_filter
 from limbkin.estimators.random import CounterRNG, normals_numpy, seed_key
 from limbkin.model import LimbModel
@@ -96,7 +97,7 @@ def test_particle_counts_that_are_not_block_multiples(n):
     m = LimbModel.preset("I2A")
     rec = simulate(m, 1.0, 50.0, seed=1)
     if n < 2:
-        with pytest.raises(Exception):
+        with pytest.raises(InputError, match="at least 2"):
             make_filter("c-erpf", m, n_particles=n)
         return
     a = filter(make_filter("c-erpf", m, n_particles=n, seed=2, backend="numpy"), rec.time[:6], rec.Z[:6])

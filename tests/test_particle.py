@@ -195,8 +195,12 @@ def test_resampling_schemes_are_unbiased(scheme):
     assert counts.sum(axis=1).tolist() == [12] * reps
     se = np.maximum(counts.std(axis=0, ddof=1), 1e-3) / np.sqrt(reps)
     assert np.max(np.abs(counts.mean(axis=0) - 12 * w) / se) < 5
-    if scheme in ("systematic", "residual"):  # each count within 1 of N w
-        assert np.all(np.abs(counts - 12 * w) < 1 + 1e-9) if scheme == "systematic" else True
+    # the low-variance schemes' guarantees: systematic keeps every count within 1 of N w,
+    # residual keeps at least floor(N w) copies of each particle
+    if scheme == "systematic":
+        assert np.all(np.abs(counts - 12 * w) < 1 + 1e-9)
+    if scheme == "residual":
+        assert np.all(counts >= np.floor(12 * w))
 
 
 def test_regularisation_kernel_has_the_documented_covariance():

@@ -46,12 +46,35 @@ def test_walking_markers_give_an_arm_plane():
 
 
 @needs_walk
-def test_walking_experiment_runs_and_reports_the_unit_defect():
+def test_walking_imu_unit_defect_is_flagged_by_the_reader():
+    """The export says m/s^2 but holds g: declaring m/s^2 (as the channel table does) warns."""
+    from limbkin.io.raw import format_from_dict, read_raw
+
+    doc = {"upper_length": 0.3, "recording": {"format": "bids"},
+           "sensors": [{"name": "fa", "type": "accelerometer", "segment": "forearm",
+                        "distance": 0.2, "noise_var": 0.05, "unit": "m/s^2",
+                        "columns": ["rightForeArm_ACC_x", "rightForeArm_ACC_y"]}]}
+    f = next(WALK.glob("*tracksys-imu_motion.tsv"))
+    msgs = []
+    t, Z, _ = read_raw(f, format_from_dict(doc, "walk"), _fa_model(), warn=msgs.append)
+    assert any("looks like a reading in g" in m for m in msgs)
+    assert t[1] == pytest.approx(1 / 199.87, rel=1e-3) and len(t) == len(Z)
+
+
+def _fa_model():
+    from limbkin.model import LimbModel, Sensor
+
+    return LimbModel(sensors=(Sensor("fa", "accelerometer", "forearm", 0.2, 0.05),), name="walk")
+
+
+@needs_walk
+def test_walking_experiment_fits_the_forearm_imu_in_g():
     from limbkin.experiments.walking import run
 
     r = run(WALK, particles=300, methods=("c-erpf",))
     assert set(r["axes"]) == {"upper", "forearm"}
     s = r["IA"]["c-erpf"]["scores"]
     assert s["n"] > 200 and np.isfinite(list(s["score"].values())).all()
-    # the forearm accelerometer fits far better than the 9.8-fold error a wrong unit would give
+    # read as g, the forearm accelerometer's fit leaves ~2.4 m/s^2 of residual; read with the
+    # channel table's m/s^2 the signal would be 9.8 times too small to fit at all
     assert r["axes"]["forearm"]["rms"] < 5.0

@@ -55,3 +55,13 @@ def test_to_uniform_interpolates_and_flags_gaps():
 def test_bad_time_is_an_input_error():
     with pytest.raises(InputError, match="increase strictly"):
         to_uniform([0, 0.1, 0.1], [1, 2, 3], [0.0], 0.1)
+
+
+def test_without_holds_every_valid_row_is_a_sample():
+    t = np.arange(10) * 0.1
+    v = np.array([1.0, 1.0, 1.0, 2.0, 2.0, np.nan, 3.0, 3.0, 3.0, 4.0])   # repeats are real here
+    grid = np.arange(0, 0.95, 0.05)
+    out, rep = to_uniform(t, v, grid, max_gap=0.15, holds=False)
+    assert rep.samples == 9
+    assert out[2] == 1.0                 # t = 0.1: a real sample, not a held one
+    assert np.isnan(out[9:12]).sum() >= 1 and np.isfinite(out[:9]).all()

@@ -15,7 +15,7 @@ import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-from .estimators import PARTICLE_METHODS, filter, make_filter
+from .estimators import filter, make_filter
 
 
 def _one(args):
@@ -39,8 +39,6 @@ def run_batch(jobs, method="c-erpf", *, n_particles=3000, seed=0, seeds=None, x0
     jobs = list(jobs)
     seeds = list(seeds) if seeds is not None else [seed + k for k in range(len(jobs))]
     x0s = list(x0s) if x0s is not None else [None] * len(jobs)
-    if method.lower() not in PARTICLE_METHODS:
-        options = {}
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
     args = [(*jobs[k], method, n_particles, seeds[k], x0s[k], options) for k in range(len(jobs))]
     if workers == 1:

@@ -54,20 +54,13 @@ class Calibration:
         return "\n".join(lines)
 
 
-def _rot(z2, tau):
-    """What a sensor turned by tau reads: R(-tau) applied to (T, 2) model-axis values."""
-    return rotate(z2, -tau)
-
-
 def apply_tilts(Z, model: LimbModel, tilts: dict):
     """Readings (T, m) turned by fitted tilts into the model's axes (each accelerometer's
     two channels rotated by its tilt; see :func:`limbkin.model.kinematics.rotate`)."""
     Z = np.array(Z, float, copy=True)
-    c = 0
-    for s in model.sensors:
+    for s, sl in zip(model.sensors, model.sensor_slices):
         if s.kind == "accelerometer":
-            Z[:, c:c + 2] = rotate(Z[:, c:c + 2], tilts.get(s.name, 0.0))
-        c += len(s.channels)
+            Z[:, sl] = rotate(Z[:, sl], tilts.get(s.name, 0.0))
     return Z
 
 
@@ -86,7 +79,7 @@ def calibrate_with_reference(model: LimbModel, t, Z, X, sync_max_s: float = 0.0)
     offset = 0.0
     if sync_max_s > 0 and acc:
         rate = 1.0 / float(np.median(np.diff(t)))
-        col = sum(len(s.channels) for s in model.sensors[:acc[0]])
+        col = model.sensor_slices[acc[0]].start
         meas = np.hypot(Z[:, col], Z[:, col + 1])
         pred_all = model.h(np.nan_to_num(X))
         pred = np.hypot(pred_all[:, col], pred_all[:, col + 1])
@@ -120,27 +113,26 @@ def calibrate_with_reference(model: LimbModel, t, Z, X, sync_max_s: float = 0.0)
         return LimbModel(sensors=tuple(sens), upper_length=float(L), q=model.q, lower=model.lower,
                          upper=model.upper, gravity=model.gravity, name=model.name)
 
-    cols = {}
-    c = 0
-    for i, s in enumerate(model.sensors):
-        cols[i] = list(range(c, c + len(s.channels)))
-        c += len(s.channels)
+    cols = model.sensor_slices
 
-    def residual(p):
+    def predicted(p):
+        """What the sensors read for the reference: h(x), turned by each fitted tilt."""
         m = build(p)
         _, _, tau = unpack(p)
         H = m.h(Xo)
-        r = []
         for j, i in enumerate(acc):
-            r.append((_rot(Zo[:, cols[i]], 0.0) - _rot(H[:, cols[i]], tau[j])).ravel())
-        return np.concatenate(r) if r else np.zeros(1)
+            H[:, cols[i]] = rotate(H[:, cols[i]], -tau[j])
+        return m, H
 
+    def residual(p):
+        _, H = predicted(p)
+        return np.concatenate([(Zo[:, cols[i]] - H[:, cols[i]]).ravel() for i in acc])
+
+    if not acc:
+        raise InputError("calibration with a reference needs at least one accelerometer")
     fit = least_squares(residual, np.array(x0, float), bounds=(lo, hi), loss="soft_l1", f_scale=1.0)
-    m = build(fit.x)
+    m, H = predicted(fit.x)
     _, _, tau = unpack(fit.x)
-    H = m.h(Xo)
-    for j, i in enumerate(acc):
-        H[:, cols[i]] = _rot(H[:, cols[i]], tau[j])
     R = Zo - H
     var = np.maximum(np.var(R, axis=0), 1e-8)
     sens = list(m.sensors)
@@ -159,18 +151,16 @@ def rest_windows(t, Z, model: LimbModel, window_s: float = 0.5, tol: float = 0.3
         raise InputError("rest calibration needs at least one accelerometer")
     rate = 1.0 / float(np.median(np.diff(t)))
     w = max(3, int(round(window_s * rate)))
-    mags, c = [], 0
-    for s in model.sensors:
-        if s.kind == "accelerometer":
-            mags.append(np.hypot(Z[:, c], Z[:, c + 1]))
-        c += len(s.channels)
-    mags = np.column_stack(mags)
-    rest = np.zeros(len(t), bool)
-    for k in range(0, len(t) - w + 1):
-        seg = mags[k:k + w]
-        if np.all(np.isfinite(seg)) and np.all(np.abs(seg - model.gravity) < tol) and np.all(seg.std(axis=0) < 0.1):
-            rest[k:k + w] = True
-    return rest
+    if len(t) < w:
+        return np.zeros(len(t), bool)
+    mags = np.column_stack([np.hypot(Z[:, sl.start], Z[:, sl.start + 1])
+                            for s, sl in zip(model.sensors, model.sensor_slices)
+                            if s.kind == "accelerometer"])
+    win = np.lib.stride_tricks.sliding_window_view(mags, w, axis=0)   # (T-w+1, k, w)
+    still = (np.all(np.isfinite(win), axis=(1, 2)) & np.all(np.abs(win - model.gravity) < tol, axis=(1, 2))
+             & np.all(np.nan_to_num(win).std(axis=2) < 0.1, axis=1))
+    # a sample is at rest if any still window covers it
+    return np.convolve(still.astype(float), np.ones(w))[:len(t)] > 0.5
 
 
 def calibrate_at_rest(model: LimbModel, t, Z) -> Calibration:
@@ -179,10 +169,9 @@ def calibrate_at_rest(model: LimbModel, t, Z) -> Calibration:
     if rest.sum() < 10:
         raise InputError("calibration: no rest phase found (every accelerometer within 0.3 m/s^2 "
                          "of g, steady, for 0.5 s)")
-    tilts, sens, c, rms = {}, list(model.sensors), 0, {}
-    for i, s in enumerate(model.sensors):
-        k = len(s.channels)
-        Zr = Z[rest, c:c + k]
+    tilts, sens, rms = {}, list(model.sensors), {}
+    for i, (s, sl) in enumerate(zip(model.sensors, model.sensor_slices)):
+        Zr = Z[rest, sl]
         sens[i] = replace(s, noise_var=float(max(np.mean(np.var(Zr, axis=0)), 1e-8)))
         if s.kind == "accelerometer":
             mx, my = Zr[:, 0].mean(), Zr[:, 1].mean()
@@ -190,7 +179,6 @@ def calibrate_at_rest(model: LimbModel, t, Z) -> Calibration:
             tilts[s.name] = float(np.arctan2(my, -mx))
         for j, ch in enumerate(s.channels):
             rms[ch] = float(np.std(Zr[:, j]))
-        c += k
     return Calibration(replace(model, sensors=tuple(sens)), tilts, 0.0, rms, int(rest.sum()))
 
 

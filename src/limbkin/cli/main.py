@@ -293,13 +293,11 @@ def load_recording(recording, layout, report=None):
 
 
 def run_estimate(recording, layout, method, particles, seed, out, init_from=None, **opts):
-    from ..estimators import PARTICLE_METHODS, filter, make_filter
+    from ..estimators import filter, make_filter
     from ..io import read_initial_state, write_estimate
 
     model, (t, Z) = load_recording(recording, layout)
     x0 = read_initial_state(init_from) if init_from else None
-    if method.lower() not in PARTICLE_METHODS:
-        opts = {}
     flt = make_filter(method, model, n_particles=particles, seed=seed, x0=x0, **opts)
     res = filter(flt, t, Z, progress=_progress(len(t), method))
     write_estimate(out, res)
@@ -443,8 +441,10 @@ def cmd_reference(a):
 
     from ..errors import InputError
     from ..io import write_truth
-    from ..reference import angles_from_markers, angles_from_quaternions, kinematics
-    from ..reference.readers import bids_time, marker, read_table
+    from ..io.csvfiles import check_increasing
+    from ..io.resample import uniform_grid
+    from ..reference import angles_from_markers, angles_from_quaternions, angles_on_grid, kinematics
+    from ..reference.readers import bids_time, marker, numeric, read_table
 
     if a.source == "markers" and a.file.lower().endswith(".c3d"):
         from ..reference.readers import read_c3d
@@ -459,7 +459,7 @@ def cmd_reference(a):
         if a.file.endswith("_motion.tsv"):
             t = bids_time(a.file, len(df))
         elif a.time_column in df.columns:
-            t = pd_numeric(df[a.time_column])
+            t = numeric(df[a.time_column])
         else:
             raise InputError(f"{a.file}: no time column {a.time_column!r} (not a BIDS *_motion.tsv)")
         S, E, W = (marker(df, n, a.file) for n in (a.shoulder, a.elbow, a.wrist))
@@ -473,9 +473,8 @@ def cmd_reference(a):
         cols = [int(c) - 1 for c in a.columns.split(",")]
         if len(cols) != 4:
             raise InputError(f"--columns: expected four column numbers (w, x, y, z), got {a.columns!r}")
-        t = pd_numeric(tabs[0].iloc[:, a.time_column - 1])
-        t2 = pd_numeric(tabs[1].iloc[:, a.time_column - 1])
-        q1, q2 = (tab.iloc[:, cols].apply(pd_numeric_series).to_numpy(float) for tab in tabs)
+        t, t2 = (numeric(tab.iloc[:, a.time_column - 1]) for tab in tabs)
+        q1, q2 = (numeric(tab.iloc[:, cols]) for tab in tabs)
         if len(t) != len(t2) or np.nanmax(np.abs(t - t2)) > 1e-9:
             from ..reference import quaternions_on_grid
 
@@ -486,33 +485,13 @@ def cmd_reference(a):
             p1, p2 = -p1, -p2
         extra = (f"hinge axis {np.round(info['axis'], 3).tolist()}, {info['invalid']} invalid "
                  "orientations")
-    d = np.diff(t)
-    if not (d > 0).all():
-        raise InputError("reference: time stamps must increase strictly")
-    rate = a.rate or 1.0 / float(np.median(d))
-    grid = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * rate + 1e-9)) + 1) / rate
-    grid = grid[grid <= t[-1] + 1e-9 / rate]
-    ip1 = np.interp(grid, t, np.unwrap(np.nan_to_num(p1)))
-    ip2 = np.interp(grid, t, np.unwrap(np.nan_to_num(p2)))
-    for p, ip in ((p1, ip1), (p2, ip2)):  # keep long gaps missing on the grid
-        bad = np.interp(grid, t, (~np.isfinite(p)).astype(float)) > 0
-        ip[bad] = np.nan
-    X = kinematics(ip1, ip2, rate)
+    check_increasing(t, a.upper if a.source == "quaternions" else a.file, "time", 1)
+    rate = a.rate or 1.0 / float(np.median(np.diff(t)))
+    grid = uniform_grid(t[0], t[-1], rate)
+    X = kinematics(angles_on_grid(t, p1, grid), angles_on_grid(t, p2, grid), rate)
     write_truth(a.output, grid, X)
     print(f"wrote {a.output} ({len(grid)} samples at {rate:.2f} Hz; {extra}; {info['filled']} "
           f"samples filled across short gaps, {info['missing']} left missing)")
-
-
-def pd_numeric(col):
-    import pandas as pd
-
-    return pd.to_numeric(col, errors="coerce").to_numpy(float)
-
-
-def pd_numeric_series(col):
-    import pandas as pd
-
-    return pd.to_numeric(col, errors="coerce")
 
 
 def cmd_calibrate(a):
@@ -574,8 +553,7 @@ def cmd_merge(a):
             base_t = t
             cols.append(Z)
         else:
-            V, _ = to_uniform(t, Z, base_t, a.max_gap) if len(t) > 1 else (np.full((len(base_t), Z.shape[1]), np.nan), None)
-            cols.append(V)
+            cols.append(to_uniform(t, Z, base_t, a.max_gap, holds=False)[0])
         names += chans
     Z = np.column_stack(cols)
     write_recording(a.output, base_t, Z, names)

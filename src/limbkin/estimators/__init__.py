@@ -23,15 +23,22 @@ from .results import Estimate, FilterResult
 
 METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap")
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")
+PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "backend", "threads"}
 
 
 def make_filter(method: str, model, *, n_particles: int = 3000, seed: int = 0, x0=None,
                 **particle_options) -> OnlineFilter:
     """An online filter by name (see the table above).
 
-    ``particle_options`` (particle filters only): ``ess_threshold``, ``resampling_scheme``,
-    ``bandwidth_scale``, ``backend``, ``threads``.
+    ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
+    ``backend``, ``threads``.  They tune particle filters only; Kalman filters have none of
+    these parts and accept and ignore them, so one call serves every method.  Unknown
+    option names are an error for every method.
     """
+    unknown = set(particle_options) - PARTICLE_OPTIONS
+    if unknown:
+        raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
+                         f"{', '.join(sorted(PARTICLE_OPTIONS))}")
     key = method.lower()
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)

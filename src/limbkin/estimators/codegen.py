@@ -109,7 +109,7 @@ def _header(structure, ekf: bool):
         L += [f"{ind}p{k} = wrap(xr{k}[j] + dt * xr{k + 1}[j] + half * xr{k + 2}[j])",
               f"{ind}p{k + 1} = xr{k + 1}[j] + dt * xr{k + 2}[j]",
               f"{ind}p{k + 2} = xr{k + 2}[j]"]
-    return L, ind, m
+    return L, ind
 
 
 def _rows(structure, at):
@@ -316,7 +316,7 @@ def kernel_source(structure) -> str:
            f"BLOCK = {BLOCK}", "NEG_INF = -np.inf", "POS_INF = np.inf",
            "THREE_LOG2PI = 3.0 * math.log(2.0 * math.pi)", "", ""]
     for ekf in (True, False):
-        L, ind, _ = _header(structure, ekf)
+        L, ind = _header(structure, ekf)
         (_ekf_body if ekf else _bootstrap_body)(structure, L, ind)
         out += L + ["", ""]
     out += [_moments_source(), "", _FUSED]

@@ -42,13 +42,10 @@ def log_likelihood(model: LimbModel, x, z, mask) -> np.ndarray:
 def _tilt(model: LimbModel, z, mask, segment: str):
     """Mean gravity tilt atan2(y, -x) of the observed accelerometers on ``segment``."""
     xs, ys = [], []
-    i = 0
-    for s in model.sensors:
-        n = len(s.channels)
-        if s.kind == "accelerometer" and s.segment == segment and mask[i] and mask[i + 1]:
-            xs.append(z[i])
-            ys.append(z[i + 1])
-        i += n
+    for s, sl in zip(model.sensors, model.sensor_slices):
+        if s.kind == "accelerometer" and s.segment == segment and mask[sl].all():
+            xs.append(z[sl.start])
+            ys.append(z[sl.start + 1])
     if not xs:
         return None
     return float(np.arctan2(np.mean(ys), -np.mean(xs)))

@@ -102,10 +102,8 @@ class ParticleFilter(OnlineFilter):
         self.rng = CounterRNG(seed, backend)
         self.X = None       # (N, 6), Fortran order: X.T is the kernels' (6, N) SoA view
         self.logw = None
-        self._Xbuf = np.empty((self.N, 6), order="F")
-        self._lwbuf = np.empty(self.N)
+        self._Xbuf = self._lwbuf = None   # the general path's recycled buffers (allocated on use)
         self._full_terms = None
-        self._last_full = False
         if backend == "numba":
             from . import codegen, kernels  # compiled on first use, cached on disk
 
@@ -136,7 +134,6 @@ class ParticleFilter(OnlineFilter):
 
     # ---- steps ---------------------------------------------------------------------
     def _initialise(self, z, time):
-        self._last_full = False
         X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
                                              self.constrained)
         self.X = np.asfortranarray(X)
@@ -147,7 +144,6 @@ class ParticleFilter(OnlineFilter):
         """(z with missing set to 0, R^-1 with missing set to 0, constant of the log weight)."""
         mask = np.isfinite(z)
         full = bool(mask.all())
-        self._last_full = full
         if full and self._full_terms is not None:
             return z, *self._full_terms
         m = self.model
@@ -174,6 +170,8 @@ class ParticleFilter(OnlineFilter):
             lw, lse, ess = ref.normalise_moments(lw)
         else:
             Xn, lw = self._Xbuf, self._lwbuf
+            if Xn is None:
+                Xn, lw = np.empty((self.N, 6), order="F"), np.empty(self.N)
             self._propagate_numba(zz, rinv, lognorm, dt, epsT, Xn, lw)
             moments = (np.empty(6), np.empty((6, 6)))
             lse, ess = self._gen.normalise_moments(lw, Xn.T, *moments)
@@ -271,7 +269,7 @@ class ParticleFilter(OnlineFilter):
                         collapsed=bool(collapsed))
 
     def _n_missing(self, z):
-        return 0 if self._last_full else int(np.sum(~np.isfinite(z)))
+        return int(np.count_nonzero(~np.isfinite(z)))
 
     def _moments(self):
         if self.backend == "numpy":

@@ -91,12 +91,13 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), conf
     """{config: {"calibration": report, method: [scores per trial]}}."""
     results = {}
     for cfg in configs:
-        model, grid, Z, truth = trial_data(folder, *TRIALS[0], cfg)
+        first = trial_data(folder, *TRIALS[0], cfg)
+        model, grid, Z, truth = first
         cal = calibrate_with_reference(model, grid, Z, truth, sync_max_s=0.3)
         cmodel = replace(cal.model, name=model.name)
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
-            m0, g, Zt, Xt = trial_data(folder, test, trial, cfg)
+            _, g, Zt, Xt = first if (test, trial) == TRIALS[0] else trial_data(folder, test, trial, cfg)
             Zt = apply_tilts(Zt, cmodel, cal.tilts)
             off = calibrate_with_reference(cmodel, g, Zt, Xt, sync_max_s=0.3).offset_s
             Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan)

@@ -51,7 +51,7 @@ def _one(layout, method, run_seed, duration, rate, particles, backend):
     model = LimbModel.preset(layout)
     rec = simulate(model, duration, rate, seed=run_seed)
     flt = make_filter(method, model, n_particles=particles, seed=run_seed, x0=rec.truth[0],
-                      **({"backend": backend} if method in ("erpf", "c-erpf", "bootstrap") else {}))
+                      backend=backend)
     res = filter(flt, rec.time, rec.Z)
     return evaluate(res.mean, rec.truth, res.sd)
 

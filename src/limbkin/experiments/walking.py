@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import apply_tilts, calibrate_with_reference
+from ..errors import InputError
 from ..estimators import filter, make_filter
 from ..io.raw import G0
 from ..metrics import evaluate
 from ..model import LimbModel, Sensor
-from ..reference import angles_from_markers, kinematics
+from ..reference import angles_from_markers, angles_on_grid, kinematics
 from ..reference.readers import bids_time, marker, read_table
 
 RATE = 50.0
@@ -46,8 +47,7 @@ def load(folder):
     tm, ti = bids_time(omc, len(dm)), bids_time(imu, len(di))
     p1, p2, info = angles_from_markers(*(marker(dm, n, omc) for n in ("rSho", "rElbl", "rWrr")))
     grid = np.arange(0.0, ti[-1], 1.0 / RATE)
-    ref = kinematics(np.interp(grid, tm, p1, left=np.nan, right=np.nan),
-                     np.interp(grid, tm, p2, left=np.nan, right=np.nan), RATE)
+    ref = kinematics(angles_on_grid(tm, p1, grid), angles_on_grid(tm, p2, grid), RATE)
     acc = {seg: _on_grid(ti, di[[f"{name}_ACC_{a}" for a in "xyz"]].to_numpy(float) * G0, grid)
            for seg, name in SENSORS.items()}
     return grid, ref, acc
@@ -62,7 +62,7 @@ def _best_axes(segment, A, grid, ref, L0=0.30):
         Z = np.column_stack([A[:, i], sgn * A[:, j]])
         try:
             cal = calibrate_with_reference(m, grid, Z, ref, sync_max_s=1.5)
-        except Exception:  # noqa: BLE001 - a candidate that cannot be fitted is skipped
+        except InputError:  # too few valid samples for this candidate: skip it
             continue
         r = float(np.mean(list(cal.rms.values())))
         if best is None or r < best[0]:

@@ -60,34 +60,42 @@ def _read_table(path) -> pd.DataFrame:
     return df
 
 
-def _numeric(df: pd.DataFrame, col: str, path, allow_missing: bool) -> np.ndarray:
-    """Column as floats; '' / nan -> NaN if allowed; anything else unparsable is an error."""
-    raw = df[col].str.strip()
+def parse_numbers(cells: pd.Series, path, column: str, first_row: int,
+                  allow_missing: bool) -> np.ndarray:
+    """Text cells (one column) as floats.  ``''``, ``nan``, ``na``, ``n/a`` are missing (NaN)
+    if allowed; anything else unparsable, or infinite, is an error naming file, row
+    (``first_row`` is the file line of the first cell) and ``column`` (its description)."""
+    raw = cells.str.strip()
     vals = pd.to_numeric(raw, errors="coerce").to_numpy(float)
     empty = raw.str.lower().isin(["", "nan", "na", "n/a"]).to_numpy()
-    bad = np.isnan(vals) & ~empty
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise InputError(f"{path}: row {i + 2}, column '{col}': expected a number, got {raw.iloc[i]!r}")
-    inf = np.isinf(vals)
-    if inf.any():
-        i = int(np.argmax(inf))
-        raise InputError(f"{path}: row {i + 2}, column '{col}': expected a finite number, got {raw.iloc[i]!r}")
-    if not allow_missing and empty.any():
-        i = int(np.argmax(empty))
-        raise InputError(f"{path}: row {i + 2}, column '{col}': value missing")
+    for bad, what in ((np.isnan(vals) & ~empty, "expected a number"),
+                      (np.isinf(vals), "expected a finite number"),
+                      (empty if not allow_missing else np.zeros_like(empty), "value missing")):
+        if bad.any():
+            i = int(np.argmax(bad))
+            got = "" if what == "value missing" else f", got {raw.iloc[i]!r}"
+            raise InputError(f"{path}: row {i + first_row}, column {column}: {what}{got}")
     return vals
+
+
+def check_increasing(t, path, column: str, first_row: int):
+    """Time stamps must increase strictly; the error names the first offending row."""
+    d = np.diff(t)
+    if (d <= 0).any():
+        i = int(np.argmax(d <= 0)) + 1
+        raise InputError(f"{path}: row {i + first_row}, column {column}: time must increase "
+                         f"strictly ({t[i]} follows {t[i - 1]})")
+
+
+def _numeric(df: pd.DataFrame, col: str, path, allow_missing: bool) -> np.ndarray:
+    return parse_numbers(df[col], path, f"'{col}'", 2, allow_missing)
 
 
 def _time(df, path) -> np.ndarray:
     if df.columns[0] != "time":
         raise InputError(f"{path}: the first column must be 'time' (s), found '{df.columns[0]}'")
     t = _numeric(df, "time", path, allow_missing=False)
-    d = np.diff(t)
-    if (d <= 0).any():
-        i = int(np.argmax(d <= 0)) + 1
-        raise InputError(f"{path}: row {i + 2}, column 'time': time must increase strictly "
-                         f"({t[i]} follows {t[i - 1]})")
+    check_increasing(t, path, "'time'", 2)
     return t
 
 

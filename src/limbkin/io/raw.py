@@ -51,6 +51,7 @@ import pandas as pd
 
 from ..errors import InputError
 from ..model.kinematics import rotate
+from .csvfiles import check_increasing, parse_numbers
 from .resample import to_uniform, uniform_grid
 
 G0 = 9.80665
@@ -202,18 +203,8 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     header += [""] * (df.shape[1] - len(header))
 
     def column(idx, what, allow_missing):
-        raw = df.iloc[:, idx].str.strip()
-        vals = pd.to_numeric(raw, errors="coerce").to_numpy(float)
-        empty = raw.str.lower().isin(["", "nan", "na", "n/a"]).to_numpy()
-        bad = np.isnan(vals) & ~empty
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {idx + 1} ({what}): "
-                             f"expected a number, got {raw.iloc[i]!r}")
-        if not allow_missing and empty.any():
-            i = int(np.argmax(empty))
-            raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {idx + 1} ({what}): value missing")
-        return vals
+        return parse_numbers(df.iloc[:, idx], path, f"{idx + 1} ({what})", fmt.header_rows + 1,
+                             allow_missing)
 
     if fmt.bids:
         from ..reference.readers import bids_time
@@ -222,11 +213,7 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     else:
         ti = _resolve(fmt.time_column, header, path, "recording.time_column")
         t = column(ti, "time", allow_missing=False) * fmt.time_scale
-    d = np.diff(t)
-    if (d <= 0).any():
-        i = int(np.argmax(d <= 0)) + 1
-        raise InputError(f"{path}: row {i + fmt.header_rows + 1}, column {ti + 1} (time): time must "
-                         f"increase strictly ({t[i]} s follows {t[i - 1]} s)")
+    check_increasing(t, path, f"{ti + 1} (time)", fmt.header_rows + 1)
     by_name = {m.name: m for m in fmt.sensors}
     if grid is not None:
         grid = np.asarray(grid, float)

@@ -66,14 +66,17 @@ def uniform_grid(t0: float, t1: float, rate: float) -> np.ndarray:
     if not rate > 0:
         raise InputError(f"rate: expected a positive number of samples per second, got {rate}")
     n = int(np.floor((t1 - t0) * rate + 1e-9)) + 1
-    return t0 + np.arange(n) / rate
+    # never past t1 (round-off in t0 + k / rate would put the last point 1e-15 s after it)
+    return np.minimum(t0 + np.arange(n) / rate, t1)
 
 
-def to_uniform(time, values, grid, max_gap: float):
-    """Samples of a sample-and-hold sensor interpolated onto ``grid``; (values (G, k), report).
+def to_uniform(time, values, grid, max_gap: float, holds: bool = True):
+    """Samples of a sensor interpolated onto ``grid``; (values (G, k), report).
 
     ``max_gap`` (s): a grid point needs a sample within that distance on both sides, else it
-    is missing (NaN).  Choose it from the sensor's period, e.g. 2.5 periods.
+    is missing (NaN).  Choose it from the sensor's period, e.g. 2.5 periods.  ``holds``: the
+    rows are sample-and-hold (only rows where the value changes are samples); with False
+    every valid row is a sample (e.g. a recording already on its own uniform grid).
     """
     t = np.asarray(time, float)
     V = np.asarray(values, float)
@@ -86,7 +89,7 @@ def to_uniform(time, values, grid, max_gap: float):
         i = int(np.argmax(np.diff(t) <= 0)) + 1
         raise InputError(f"time must increase strictly: row {i} ({t[i]}) follows {t[i - 1]}")
     grid = np.asarray(grid, float)
-    idx = update_instants(V)
+    idx = update_instants(V) if holds else np.flatnonzero(np.all(np.isfinite(V), axis=1))
     invalid = int(np.sum(~np.all(np.isfinite(V), axis=1)))
     out = np.full((grid.size, V.shape[1]), np.nan)
     if idx.size >= 2:

@@ -136,6 +136,17 @@ class LimbModel:
         return self._cache["channels"]
 
     @property
+    def sensor_slices(self) -> tuple[slice, ...]:
+        """Per sensor, the slice of its channels in the observation vector."""
+        if "slices" not in self._cache:
+            out, c = [], 0
+            for s in self.sensors:
+                out.append(slice(c, c + len(s.channels)))
+                c += len(s.channels)
+            self._cache["slices"] = tuple(out)
+        return self._cache["slices"]
+
+    @property
     def n_obs(self) -> int:
         return len(self.channels)
 

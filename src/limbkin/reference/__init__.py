@@ -12,6 +12,7 @@
   about the same axis (its *twist*, q = swing * twist).  The axis (segment-1 frame) is given
   or estimated as the principal direction of the relative rotations' rotation vectors.
 * :func:`quaternions_on_grid` -- orientations of another clock onto a time base.
+* :func:`angles_on_grid` -- angles of another clock onto a time base, gaps kept.
 * :func:`kinematics` -- angles on a uniform grid -> the truth states (T, 6): angular
   velocity and acceleration by numerical differentiation and a zero-phase Butterworth
   low-pass (the simulator's :func:`limbkin.simulate.differentiate`).
@@ -196,6 +197,19 @@ def angles_from_quaternions(q1, q2, axis=None, max_gap: int = 10):
     phi2, f2, l2 = fill_short_gaps(np.unwrap(np.nan_to_num(phi2, nan=0.0)) * np.where(ok, 1, np.nan), max_gap)
     return wrap_angle(phi1), wrap_angle(phi2), {"axis": n, "invalid": int((~ok).sum()),
                                                 "filled": max(f1, f2), "missing": max(l1, l2)}
+
+
+def angles_on_grid(t, phi, grid):
+    """An angle series (NaN = missing) interpolated onto ``grid`` without crossing the
+    +-pi seam (interpolated unwrapped, returned wrapped); grid points beside a missing
+    sample or outside ``t`` stay missing."""
+    t, phi, grid = (np.asarray(a, float) for a in (t, phi, grid))
+    ok = np.isfinite(phi)
+    if ok.sum() < 2:
+        return np.full(grid.shape, np.nan)
+    out = np.interp(grid, t[ok], np.unwrap(phi[ok]))
+    bad = (np.interp(grid, t, (~ok).astype(float)) > 0) | (grid < t[0]) | (grid > t[-1])
+    return np.where(bad, np.nan, wrap_angle(out))
 
 
 def kinematics(phi1, phi2, rate: float, cutoff_hz: float = LOWPASS_HZ):

@@ -34,6 +34,14 @@ def read_table(path, delimiter=None, header_rows=1):
     return df
 
 
+def numeric(part) -> np.ndarray:
+    """A table column (Series) or columns (DataFrame) as floats; unreadable cells -> NaN
+    (motion-capture exports mark lost samples with empty or text cells)."""
+    if isinstance(part, pd.DataFrame):
+        return part.apply(pd.to_numeric, errors="coerce").to_numpy(float)
+    return pd.to_numeric(part, errors="coerce").to_numpy(float)
+
+
 def bids_time(motion_tsv, n):
     """Time stamps of a BIDS motion TSV's n rows from its sampling frequency."""
     p = Path(motion_tsv)
@@ -57,7 +65,7 @@ def marker(df, name, path):
     for pat in ("{n}_POS_{a}", "{n}_{a}"):
         cols = [pat.format(n=name, a=a) for a in "xyz"]
         if all(c in df.columns for c in cols):
-            return df[cols].apply(pd.to_numeric, errors="coerce").to_numpy(float)
+            return numeric(df[cols])
     raise InputError(f"{path}: marker {name!r}: expected columns {name}_POS_x/y/z or {name}_x/y/z")
 
 
