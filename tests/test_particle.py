@@ -216,14 +216,43 @@ def test_regularisation_kernel_has_the_documented_covariance():
     assert h == pytest.approx((4 / (3000 * 8)) ** 0.1)
     outT = np.empty((6, n))
     m = LimbModel.preset("I2A")
-    kernels.regularise(np.ascontiguousarray(X.T), idx, D, h, np.ascontiguousarray(eps.T),
-                       m.lower_bound, m.upper_bound, False, outT)
+    kernels.regularise(np.ascontiguousarray(X.T), idx, D, h, 1.0, np.zeros(6),
+                       np.ascontiguousarray(eps.T), m.lower_bound, m.upper_bound, False, outT)
     out = outT.T
     C = np.cov((out - X[idx]).T)
     se = np.sqrt((np.outer(np.diag(P), np.diag(P)) + P**2) / n) * h**2
     assert np.max(np.abs(C - h**2 * P) / se) < 5
     ref = reference.regularise(X, idx, D, h, eps, m.lower_bound, m.upper_bound, False)
     np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_shrinkage_kernel_keeps_the_clouds_mean_and_covariance():
+    """Liu & West (2001): mean + a (x - mean) + h D eps with a = sqrt(1 - h^2) has the
+    resampled cloud's mean and covariance (within Monte Carlo error), Musso's grows it."""
+    rng = np.random.default_rng(3)
+    n = 200_000
+    A = rng.standard_normal((6, 6))
+    P = (A @ A.T / 6 + np.eye(6) * 0.1) * 0.01   # small enough that angles never wrap
+    D = np.linalg.cholesky(P)
+    mean = np.array([0.5, 0.1, -0.2, 1.0, 0.3, 0.0])
+    X = mean + rng.standard_normal((n, 6)) @ D.T
+    idx = np.arange(n)
+    eps = rng.standard_normal((n, 6))
+    h = 0.42
+    outT = np.empty((6, n))
+    kernels.regularise(np.ascontiguousarray(X.T), idx, D, h, np.sqrt(1 - h * h), mean,
+                       np.ascontiguousarray(eps.T), np.full(6, -1e9), np.full(6, 1e9), False, outT)
+    out = outT.T
+    se = np.sqrt((np.outer(np.diag(P), np.diag(P)) + P**2) / n)
+    C_src, C_out = np.cov(X.T), np.cov(out.T)
+    assert np.max(np.abs(C_out - C_src) / se) < 6           # kept (both estimated: ~sqrt 2 se)
+    assert np.max(np.abs(out.mean(0) - X.mean(0)) / np.sqrt(np.diag(P) / n)) < 5
+    ref = reference.regularise(X, idx, D, h, eps, np.full(6, -1e9), np.full(6, 1e9), False,
+                               np.sqrt(1 - h * h), mean)
+    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+    kernels.regularise(np.ascontiguousarray(X.T), idx, D, h, 1.0, mean,
+                       np.ascontiguousarray(eps.T), np.full(6, -1e9), np.full(6, 1e9), False, outT)
+    assert np.trace(np.cov(outT)) > 1.1 * np.trace(C_src)   # Musso's kernel inflates
 
 
 def test_all_weights_vanishing_is_flagged_not_nan(recordings):

@@ -15,13 +15,12 @@ import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-from .estimators import filter, make_filter
+from .estimators import estimate
 
 
 def _one(args):
     model, t, Z, method, n_particles, seed, x0, options = args
-    flt = make_filter(method, model, n_particles=n_particles, seed=seed, x0=x0, **options)
-    return filter(flt, t, Z)
+    return estimate(method, model, t, Z, n_particles=n_particles, seed=seed, x0=x0, **options)
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
@@ -30,7 +29,7 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers, mp_context=ctx)
 
 
-def run_batch(jobs, method="c-erpf", *, n_particles=3000, seed=0, seeds=None, x0s=None,
+def run_batch(jobs, method="c-erpf", *, n_particles=None, seed=0, seeds=None, x0s=None,
               workers=None, progress=None, **options):
     """Filter every ``(model, times, Z)`` of ``jobs``; returns the FilterResults in order.
 

@@ -23,8 +23,14 @@ conventions:
   layouts    presets D2A, DA, IAG, I2A (paper Table 2, geometry of Table 3) or a .toml file
 """
 
-METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap (default c-erpf: the paper's constrained "
-               "extended regularised particle filter)")
+METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap (online filters; default c-erpf: the paper's "
+               "constrained extended regularised particle filter) | ieks (offline MAP smoother "
+               "over the whole recording)")
+MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
+TRANSITIONS = ("layout", "human")
+TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
+                   "or 'human' (hold / slow / moving regimes fitted to simulated arm motion; "
+                   "what rbpf and rbpf-smoother are for)")
 
 
 def _fmt(description):
@@ -71,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=_positive_float, default=50.0, help="samples per second, Hz (default 50)")
     s.add_argument("-o", "--output", required=True, help="recording CSV to write (time, sensor columns)")
     s.add_argument("--truth", help="truth CSV to write (time, phi1 ... alpha2)")
+    s.add_argument("--motion", default="protocol", choices=MOTION_CHOICES,
+                   help="protocol (paper §V-A, default) | reaching (min-jerk moves between random "
+                   "postures) | sinusoidal")
 
     e = sub.add_parser("estimate", help="reconstruct the kinematics from a recording", **_fmt(
         "Estimate angle, angular velocity and acceleration of both segments, with standard "
@@ -79,7 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "accelerometer and NAME (rad/s) per gyroscope")
     e.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
     e.add_argument("--method", default="c-erpf", help=METHOD_HELP)
-    e.add_argument("--particles", type=_positive_int, default=3000, help="particle count (default 3000)")
+    e.add_argument("--particles", type=_positive_int, default=None,
+                   help="particle count (default 3000; rbpf and rbpf-smoother 1024)")
+    e.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     e.add_argument("--seed", type=int, default=0, help="random seed of the filter (default 0)")
     e.add_argument("--ess-threshold", type=float, default=0.5,
                    help="resample when ESS < this fraction of the particles (default 0.5)")
@@ -101,10 +112,17 @@ def build_parser() -> argparse.ArgumentParser:
         "Run the simulation study of §IV-C and print the table with the published numbers."))
     r.add_argument("--table", type=int, choices=(4, 5), required=True)
     r.add_argument("--runs", type=_positive_int, default=10, help="simulated recordings (default 10)")
-    r.add_argument("--particles", type=_positive_int, default=3000, help="default 3000")
+    r.add_argument("--particles", type=_positive_int, default=None,
+                   help="particles of every particle method (default: 3000; RBPF methods 1024)")
     r.add_argument("--seed", type=int, default=0, help="first run's seed (default 0)")
     r.add_argument("--duration", type=_positive_float, default=50.0, help="seconds per run (default 50)")
     r.add_argument("--workers", type=_positive_int, help="parallel runs (default: all cores)")
+    r.add_argument("--motion", default="protocol", choices=MOTION_CHOICES,
+                   help="simulated motion: the paper's protocol (default), or free reaching / "
+                   "sinusoidal arm motion (harder for the I2A upper-arm/elbow split)")
+    r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD or METHOD+human (with "
+                   "the human-motion transition); default: ekf, c-ekf, erpf, c-erpf, "
+                   "rbpf+human, rbpf-smoother+human")
     r.add_argument("--json", help="also write the full results to this JSON file")
 
     pl = sub.add_parser("plot", help="plot an estimate with ±σ bands", **_fmt(
@@ -121,7 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("recordings", nargs="+", help="recording CSVs (same layout)")
     bt.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
     bt.add_argument("--method", default="c-erpf", help=METHOD_HELP)
-    bt.add_argument("--particles", type=_positive_int, default=3000, help="default 3000")
+    bt.add_argument("--particles", type=_positive_int, default=None,
+                    help="default 3000; rbpf and rbpf-smoother 1024")
+    bt.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     bt.add_argument("--seed", type=int, default=0, help="seed of the first recording (default 0)")
     bt.add_argument("--workers", type=_positive_int, help="parallel filters (default: all cores)")
     bt.add_argument("-o", "--outdir", required=True,
@@ -191,6 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also find the reference's time offset within +-SYNC seconds")
     cb.add_argument("--reference-out", help="also write the reference shifted by the offset found "
                     "(on the recording's times), for evaluating estimates against it")
+    cb.add_argument("--fit-q", action="store_true", help="with --reference: also set the transition "
+                    "variances q to their maximum-likelihood values on the reference trajectory")
     cb.add_argument("-o", "--output", required=True, help="calibrated layout .toml to write")
 
     pe = sub.add_parser("pendulum", help="results on the RepoIMU pendulum (Tests 03-05), Table 7/8 layout",
@@ -249,7 +271,7 @@ def cmd_simulate(a):
     from ..simulate import simulate
 
     model = LimbModel.load(a.layout)
-    rec = simulate(model, a.duration, a.rate, a.seed)
+    rec = simulate(model, a.duration, a.rate, a.seed, motion=a.motion)
     write_recording(a.output, rec.time, rec.Z, rec.channels)
     if a.truth:
         write_truth(a.truth, rec.time, rec.truth)
@@ -292,21 +314,34 @@ def load_recording(recording, layout, report=None):
     return model, (t, Z)
 
 
-def run_estimate(recording, layout, method, particles, seed, out, init_from=None, **opts):
-    from ..estimators import filter, make_filter
+def _with_transition(model, transition):
+    """The model with the transition chosen on the command line."""
+    if transition in (None, "layout"):
+        return model
+    from ..model import with_regimes
+    from ..model.regimes import BUILTIN
+
+    return with_regimes(model, BUILTIN[transition])
+
+
+def run_estimate(recording, layout, method, particles, seed, out, init_from=None,
+                 transition="layout", **opts):
+    from ..estimators import estimate
     from ..io import read_initial_state, write_estimate
 
     model, (t, Z) = load_recording(recording, layout)
+    model = _with_transition(model, transition)
     x0 = read_initial_state(init_from) if init_from else None
-    flt = make_filter(method, model, n_particles=particles, seed=seed, x0=x0, **opts)
-    res = filter(flt, t, Z, progress=_progress(len(t), method))
+    res = estimate(method, model, t, Z, n_particles=particles, seed=seed, x0=x0,
+                   progress=_progress(len(t), method), **opts)
     write_estimate(out, res)
     return res
 
 
 def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
-                       ess_threshold=a.ess_threshold, resampling_scheme=a.resampling, backend=a.backend)
+                       a.transition, ess_threshold=a.ess_threshold, resampling_scheme=a.resampling,
+                       backend=a.backend)
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -347,6 +382,7 @@ def cmd_evaluate(a):
 
 
 def cmd_reproduce(a):
+    from ..errors import InputError
     from ..experiments import format_reproduction, reproduce
 
     prog = None
@@ -354,9 +390,17 @@ def cmd_reproduce(a):
         from tqdm import tqdm
 
         prog = lambda futs: tqdm(futs, desc=f"table {a.table}", unit="run", file=sys.stderr, leave=False)  # noqa: E731
+    methods = None
+    if a.methods:
+        from ..estimators import METHODS
+
+        methods = [m.strip().lower() for m in a.methods.split(",") if m.strip()]
+        bad = [m for m in methods if m.split("+")[0] not in METHODS or m.split("+")[1:] not in ([], ["human"])]
+        if bad:
+            raise InputError(f"--methods: unknown method '{bad[0]}': expected some of {', '.join(METHODS)}")
     res = reproduce(a.table, runs=a.runs, particles=a.particles, seed=a.seed, duration=a.duration,
-                    workers=a.workers, progress=prog)
-    print(format_reproduction(a.table, res, a.runs, a.particles))
+                    workers=a.workers, progress=prog, motion=a.motion, methods=methods)
+    print(format_reproduction(a.table, res, a.runs, a.particles, a.motion))
     if a.json:
         def conv(o):
             return o.tolist() if hasattr(o, "tolist") else o
@@ -386,7 +430,7 @@ def cmd_batch(a):
     from ..io import write_estimate
     from ..model import LimbModel
 
-    model = LimbModel.load(a.layout)
+    model = _with_transition(LimbModel.load(a.layout), a.transition)
     outdir = Path(a.outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     names = [Path(r).stem for r in a.recordings]
@@ -500,6 +544,7 @@ def cmd_calibrate(a):
     import numpy as np
 
     from ..calibration import calibrate_at_rest, calibrate_with_reference, layout_toml
+    from ..errors import InputError
     from ..io import read_states
 
     model, (t, Z) = load_recording(a.recording, a.layout)
@@ -513,7 +558,19 @@ def cmd_calibrate(a):
             Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
                                   for k in range(6)])
             write_truth(a.reference_out, t, Xs)
+        if a.fit_q:
+            from dataclasses import replace
+
+            from ..model import fit_transition_q, with_q
+
+            Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
+                                  for k in range(6)])
+            q = fit_transition_q([(t, Xs)])
+            cal = replace(cal, model=with_q(cal.model, q))
+            print("transition q (ML on the reference): " + ", ".join(f"{v:.3g}" for v in q))
     else:
+        if a.fit_q:
+            raise InputError("--fit-q needs --reference (the states whose steps it fits)")
         cal = calibrate_at_rest(model, t, Z)
     doc = tomllib.loads(Path(a.layout).read_text()) if str(a.layout).lower().endswith(".toml") else None
     Path(a.output).write_text(layout_toml(cal, doc))

@@ -11,7 +11,17 @@ c-ekf      EKF with the predicted state projected into C                   §IV-
 erpf       extended regularised particle filter, no bounds                 §IV-B
 c-erpf     constrained ERPF, the paper's method                            §III-C, Tab. 1
 bootstrap  bootstrap SIR filter (transition proposal, 1_C), a baseline     ref. [36]
+rbpf       Rao-Blackwellised PF: particles sample the transition regimes,  beyond
+           each carries a C-EKF (for models with regimes, ``--transition
+           human``; without regimes it is a C-EKF)
+rbpf-      *offline*: RBPF forward pass, then the iterated extended Kalman  beyond
+smoother   smoother along the heaviest lineages' regime paths
 ========== ============================================================== =============
+
+``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
+filters through :func:`filter`, the offline ``rbpf-smoother`` through
+:class:`~limbkin.estimators.rbpf.RBPFSmoother`.  Default particle counts: 3000 for the
+particle filters (the paper's), 1024 for the RBPF (each of its particles is a whole EKF).
 """
 from __future__ import annotations
 
@@ -20,35 +30,66 @@ from .base import OnlineFilter, filter
 from .kalman import CEKF, EKF
 from .particle import Bootstrap, CERPF, ERPF, ParticleFilter
 from .results import Estimate, FilterResult
+from .rbpf import RBPF, RBPFSmoother
 
-METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap")
-PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")
-PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "backend", "threads"}
+ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf")
+OFFLINE_METHODS = ("rbpf-smoother",)
+DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024}
+METHODS = ONLINE_METHODS + OFFLINE_METHODS
+PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
+PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
+                    "threads"}
 
 
-def make_filter(method: str, model, *, n_particles: int = 3000, seed: int = 0, x0=None,
+def make_filter(method: str, model, *, n_particles: int | None = None, seed: int = 0, x0=None,
                 **particle_options) -> OnlineFilter:
     """An online filter by name (see the table above).
 
     ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
-    ``backend``, ``threads``.  They tune particle filters only; Kalman filters have none of
-    these parts and accept and ignore them, so one call serves every method.  Unknown
-    option names are an error for every method.
+    ``kernel``, ``backend``, ``threads``.  They tune particle filters only; Kalman filters
+    have none of these parts and accept and ignore them, and the RBPF uses only
+    ``ess_threshold``, so one call serves every method.  Unknown option names are an error
+    for every method.  ``n_particles``: None for the method's default (see above).
     """
     unknown = set(particle_options) - PARTICLE_OPTIONS
     if unknown:
         raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
                          f"{', '.join(sorted(PARTICLE_OPTIONS))}")
     key = method.lower()
+    if n_particles is None:
+        n_particles = DEFAULT_PARTICLES.get(key, 3000)
+    if key == "rbpf":
+        return RBPF(model, n_particles, seed=seed, x0=x0,
+                    ess_threshold=particle_options.get("ess_threshold", 0.5))
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
         return CEKF(model, x0=x0, seed=seed)
     ctor = {"erpf": ERPF, "c-erpf": CERPF, "bootstrap": Bootstrap}.get(key)
+    if key in OFFLINE_METHODS:
+        raise InputError(f"method '{method}' is offline (it needs the whole recording): use "
+                         f"estimate(), or one of {', '.join(ONLINE_METHODS)} online")
     if ctor is None:
         raise InputError(f"unknown method '{method}': expected one of {', '.join(METHODS)}")
     return ctor(model, n_particles, seed=seed, x0=x0, **particle_options)
 
 
-__all__ = ["METHODS", "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
+def estimate(method: str, model, time, Z, *, n_particles: int | None = None, seed: int = 0,
+             x0=None, progress=None, **particle_options) -> FilterResult:
+    """Run ``method`` (online or offline, see the table above) over a whole recording."""
+    key = method.lower()
+    if key in OFFLINE_METHODS:
+        unknown = set(particle_options) - PARTICLE_OPTIONS
+        if unknown:
+            raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
+                             f"{', '.join(sorted(PARTICLE_OPTIONS))}")
+        n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles
+        return RBPFSmoother(model, n, seed=seed, x0=x0,
+                            ess_threshold=particle_options.get("ess_threshold", 0.5)
+                            ).smooth(time, Z, progress)
+    flt = make_filter(method, model, n_particles=n_particles, seed=seed, x0=x0, **particle_options)
+    return filter(flt, time, Z, progress)
+
+
+__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "estimate", "RBPF", "RBPFSmoother", "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

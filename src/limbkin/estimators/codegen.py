@@ -20,6 +20,8 @@ Entry points of a generated module (same arguments as the reference's, structure
     propagate_ekf(XT, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,
                   dist, L, g, epsT, XoutT, logw_out, start, stop)
     propagate_bootstrap(...same...)
+    propagate_ekf_pq(..., qT, lq, ...), propagate_bootstrap_pq(...)   # per-particle q
+        (jump-Markov regimes): qT (6, N) variances, lq (N,) = -1/2 sum_k log qT[k]
     normalise_moments(logw, XT, mean, cov)   # eqs. (15), (17) and the ESS
     fused_step(...)   # a whole filter step (draws, propagation, resampling) in one call
 """
@@ -74,10 +76,12 @@ def _trig_lines(a: str, ind: str):
             f"{ind}{a}jy = L * {a}w2 * {a}s2 + L * {a}2 * {a}c2"]
 
 
-def _header(structure, ekf: bool):
-    name = "propagate_ekf" if ekf else "propagate_bootstrap"
+def _header(structure, ekf: bool, pq: bool = False):
+    """``pq``: per-particle transition variances qT (6, N) and log terms lq (N,) (regimes)."""
+    name = ("propagate_ekf" if ekf else "propagate_bootstrap") + ("_pq" if pq else "")
+    qarg = "qT, lq" if pq else "q"
     L = ["@njit(nogil=True)",
-         f"def {name}(XT, logw, z, rinv, lognorm, dt, q, lower, upper, constrained,",
+         f"def {name}(XT, logw, z, rinv, lognorm, dt, {qarg}, lower, upper, constrained,",
          "        dist, L, g, epsT, XoutT, logw_out, start, stop):",
          f'    """{"C-ERPF / ERPF" if ekf else "Bootstrap"} step for particles [start, stop) '
          f'(layout {structure})."""',
@@ -87,8 +91,9 @@ def _header(structure, ekf: bool):
          "    ldet = np.empty(B)",
          "    acc = np.empty(B)"]
     for k in range(6):
-        L += [f"    q{k} = q[{k}]", f"    iq{k} = 1.0 / q[{k}]", f"    sq{k} = math.sqrt(q[{k}])",
-              f"    lo{k} = lower[{k}] if constrained else NEG_INF",
+        if not pq:
+            L += [f"    q{k} = q[{k}]", f"    iq{k} = 1.0 / q[{k}]", f"    sq{k} = math.sqrt(q[{k}])"]
+        L += [f"    lo{k} = lower[{k}] if constrained else NEG_INF",
               f"    hi{k} = upper[{k}] if constrained else POS_INF"]
     nsens = len(structure)
     for s in range(nsens):
@@ -101,9 +106,17 @@ def _header(structure, ekf: bool):
     for k in range(6):
         L += [f"        xr{k} = XT[{k}, b0:b0 + nb]", f"        er{k} = epsT[{k}, b0:b0 + nb]",
               f"        or{k} = XoutT[{k}, b0:b0 + nb]"]
+    if pq:
+        L += [f"        qr{k} = qT[{k}, b0:b0 + nb]" for k in range(6)]
+        L += ["        lqr = lq[b0:b0 + nb]"]
     L += ["        lwi = logw[b0:b0 + nb]", "        lwo = logw_out[b0:b0 + nb]",
           "        for j in range(nb):"]
     ind = " " * 12
+    if pq:
+        for k in range(6):
+            L += [f"{ind}q{k} = qr{k}[j]", f"{ind}iq{k} = 1.0 / q{k}"]
+            if not ekf:
+                L.append(f"{ind}sq{k} = math.sqrt(q{k})")
     # predict, eqs. (7)-(8)
     for k in (0, 3):
         L += [f"{ind}p{k} = wrap(xr{k}[j] + dt * xr{k + 1}[j] + half * xr{k + 2}[j])",
@@ -132,7 +145,7 @@ def _likelihood_tail(structure, ind, L):
         L.append(f"{ind}or{k}[j] = x{k}")
 
 
-def _ekf_body(structure, L, ind):
+def _ekf_body(structure, L, ind, pq=False):
     rows = _rows(structure, "p")
     L += _trig_lines("p", ind)
     for r, (hexpr, H) in enumerate(rows):
@@ -178,7 +191,8 @@ def _ekf_body(structure, L, ind):
     _likelihood_tail(structure, ind, L)
     L.append(f"{ind}det[j] = " + " * ".join(f"c{i}{i}" for i in range(6)))
     esq = " + ".join(f"n{i} * n{i}" for i in range(6))
-    L.append(f"{ind}acc[j] = lwi[j] + lognorm + ll + lf + 0.5 * ({esq}) + THREE_LOG2PI")
+    lqterm = " + lqr[j]" if pq else ""
+    L.append(f"{ind}acc[j] = lwi[j] + lognorm{lqterm} + ll + lf + 0.5 * ({esq}) + THREE_LOG2PI")
     L += ["        log_array(det, ldet, nb)",
           "        for j in range(nb):",
           "            v = acc[j] - ldet[j]",
@@ -210,8 +224,8 @@ def _bootstrap_body(structure, L, ind):
 _FUSED = '''
 @njit(nogil=True)
 def fused_step(ekf, XT, logw, XnT, lwn, XrT, epsT, z, rinv, lognorm, dt, q, lower, upper,
-               constrained, dist, L, g, key, pos, ess_frac, regularise_on, bandwidth, mean, cov,
-               w, idx, D, info):
+               constrained, dist, L, g, key, pos, ess_frac, regularise_on, bandwidth, shrink, mean,
+               cov, w, idx, D, info):
     """One whole step of Table 1 in compiled code: draws, propagation and weights (eq. 16),
     normalisation and moments (eqs. 15, 17), and when ESS < ess_frac N systematic resampling,
     regularisation (or plain copies) and the new cloud's moments.  Consumes the random
@@ -240,7 +254,7 @@ def fused_step(ekf, XT, logw, XnT, lwn, XrT, epsT, z, rinv, lognorm, dt, q, lowe
         kernel_factor(cov, D)
         fill_normals(key, pos, epsT.reshape(-1))
         pos += 6 * n
-        regularise(XnT, idx, D, bandwidth, epsT, lower, upper, constrained, XrT)
+        regularise(XnT, idx, D, bandwidth, shrink, mean, epsT, lower, upper, constrained, XrT)
     else:
         for k in range(6):
             src = XnT[k]
@@ -315,10 +329,14 @@ def kernel_source(structure) -> str:
            "from limbkin.estimators.kernels import wrap_scalar as wrap", "",
            f"BLOCK = {BLOCK}", "NEG_INF = -np.inf", "POS_INF = np.inf",
            "THREE_LOG2PI = 3.0 * math.log(2.0 * math.pi)", "", ""]
-    for ekf in (True, False):
-        L, ind = _header(structure, ekf)
-        (_ekf_body if ekf else _bootstrap_body)(structure, L, ind)
-        out += L + ["", ""]
+    for pq in (False, True):
+        for ekf in (True, False):
+            L, ind = _header(structure, ekf, pq)
+            if ekf:
+                _ekf_body(structure, L, ind, pq)
+            else:
+                _bootstrap_body(structure, L, ind)
+            out += L + ["", ""]
     out += [_moments_source(), "", _FUSED]
     return "\n".join(out)
 

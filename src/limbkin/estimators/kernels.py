@@ -98,11 +98,14 @@ def systematic_indices(w, u, idx):
 
 
 @njit(nogil=True)
-def regularise(XT, idx, D, bandwidth, epsT, lower, upper, constrained, XoutT):
-    """Post-regularisation (Musso et al. 2001): x_p = X[idx_p] + bandwidth * D eps_p.
+def regularise(XT, idx, D, bandwidth, shrink, mean, epsT, lower, upper, constrained, XoutT):
+    """Post-regularisation: x_p = mean + shrink * (X[idx_p] - mean) + bandwidth * D eps_p.
 
-    ``D`` is a lower Cholesky factor of the pre-resampling covariance.  A jittered particle
-    that leaves C (constrained filters) keeps its un-jittered value.  SoA arrays (6, N).
+    ``shrink = 1``: Musso et al. (2001), the cloud's covariance grows by (1 + h^2);
+    ``shrink = sqrt(1 - h^2)``: Liu & West (2001), mean and covariance kept.
+    ``D`` is a lower Cholesky factor of the pre-resampling covariance, ``mean`` its mean.
+    A jittered particle that leaves C (constrained filters) keeps its un-jittered value
+    X[idx_p].  SoA arrays (6, N).
     """
     lower, upper = _effective_bounds(lower, upper, constrained)
     n = idx.shape[0]
@@ -112,8 +115,13 @@ def regularise(XT, idx, D, bandwidth, epsT, lower, upper, constrained, XoutT):
         hi = upper[i]
         src = XT[i]
         dst = XoutT[i]
-        for p in range(n):
-            dst[p] = src[idx[p]]
+        mi = mean[i]
+        if shrink == 1.0:
+            for p in range(n):
+                dst[p] = src[idx[p]]
+        else:
+            for p in range(n):
+                dst[p] = mi + shrink * (src[idx[p]] - mi)
         for k in range(i + 1):
             c = bandwidth * D[i, k]
             ek = epsT[k]

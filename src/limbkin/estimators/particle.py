@@ -52,6 +52,7 @@ from .results import Estimate
 
 LOG2PI = math.log(2.0 * math.pi)
 BACKENDS = ("numba", "numpy")
+KERNELS = ("musso", "shrink")
 
 
 def optimal_bandwidth(n: int, d: int = 6) -> float:
@@ -74,6 +75,7 @@ class ParticleFilter(OnlineFilter):
     def __init__(self, model: LimbModel, n_particles: int = 3000, *, proposal: str = "ekf",
                  constrained: bool = True, regularise: bool = True, ess_threshold: float = 0.5,
                  resampling_scheme: str = "systematic", bandwidth_scale: float = 1.0,
+                 kernel: str = "musso",
                  seed: int = 0, x0=None, backend: str = "numba", threads: int = 1,
                  method: str | None = None):
         super().__init__(model, x0)
@@ -93,6 +95,12 @@ class ParticleFilter(OnlineFilter):
         self.resample_fn = resampling.get(resampling_scheme)
         self.resampling_scheme = resampling_scheme
         self.bandwidth = bandwidth_scale * optimal_bandwidth(self.N)
+        if kernel not in KERNELS:
+            raise InputError(f"kernel: expected one of {', '.join(KERNELS)}, got {kernel!r}")
+        if kernel == "shrink" and not self.bandwidth < 1.0:
+            raise InputError(f"kernel 'shrink' needs a bandwidth below 1, got {self.bandwidth:.3g}")
+        self.kernel = kernel
+        self.shrink = 1.0 if kernel == "musso" else math.sqrt(1.0 - self.bandwidth**2)
         self.seed = seed
         self.backend = backend
         self.threads = max(1, int(threads))
@@ -111,8 +119,15 @@ class ParticleFilter(OnlineFilter):
             self._gen = codegen.kernels_for(model.structure)
             self._dist = model.sensor_table()[2]
         self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and backend == "numba") else None
+        # jump-Markov transition noise: each particle carries one regime per link
+        self._reg = model.regimes
+        self.R = None       # (2, N) int64 regimes (None without regimes)
+        if self._reg is not None:
+            self._qtab = [self._reg.q_table(i) for i in (0, 1)]
+            self._cumS = [np.cumsum(self._reg.switch_matrix(i), axis=1) for i in (0, 1)]
         # one compiled call per step where the whole step is in compiled code
-        self._fused = backend == "numba" and self.threads == 1 and resampling_scheme == "systematic"
+        self._fused = (backend == "numba" and self.threads == 1 and resampling_scheme == "systematic"
+                       and self._reg is None)
         self._is_ekf = proposal == "ekf"
         self._q, self._lo, self._hi = model.Q_diag, model.lower_bound, model.upper_bound
         self._key64 = np.uint64(self.rng.key)
@@ -137,6 +152,11 @@ class ParticleFilter(OnlineFilter):
         X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
                                              self.constrained)
         self.X = np.asfortranarray(X)
+        if self._reg is not None:   # regimes from the chains' stationary distributions
+            u = self.rng.random((2, self.N))
+            self.R = np.stack([np.minimum(np.searchsorted(np.cumsum(self._reg.stationary(i)), u[i],
+                                                          side="right"), len(self._qtab[i]) - 1)
+                               for i in (0, 1)]).astype(np.int64)
         ess = 1.0 / float(np.sum(np.exp(2.0 * self.logw)))
         return self._finish(time, z, ess, ll, False)
 
@@ -150,8 +170,8 @@ class ParticleFilter(OnlineFilter):
         R = m.R_diag
         rinv = np.where(mask, 1.0 / R, 0.0)
         lognorm = -0.5 * float(np.sum(np.log(R[mask]) + LOG2PI))
-        if self.proposal == "ekf":
-            lognorm -= 0.5 * float(np.sum(np.log(m.Q_diag) + LOG2PI))
+        if self.proposal == "ekf":   # with regimes the log-determinant of Q is per particle
+            lognorm -= 0.5 * float(6 * LOG2PI + (0.0 if self._reg is not None else np.sum(np.log(m.Q_diag))))
         if full:
             self._full_terms = (rinv, lognorm)
             return z, rinv, lognorm
@@ -162,17 +182,21 @@ class ParticleFilter(OnlineFilter):
         zz, rinv, lognorm = self._obs_terms(z)
         if self._fused:
             return self._advance_fused(zz, rinv, lognorm, dt, time, z)
+        qT = lq = None
+        if self._reg is not None:
+            qT, lq = self._switch_regimes()
         epsT = self.rng.normals_soa(self.N)   # (6, N)
         moments = None
         if self.backend == "numpy":
             fn = ref.propagate_ekf if self.proposal == "ekf" else ref.propagate_bootstrap
-            Xn, lw = fn(m, self.X, self.logw, zz, rinv, lognorm, dt, self.constrained, epsT.T)
+            Xn, lw = fn(m, self.X, self.logw, zz, rinv, lognorm, dt, self.constrained, epsT.T,
+                        q=None if qT is None else qT.T)
             lw, lse, ess = ref.normalise_moments(lw)
         else:
             Xn, lw = self._Xbuf, self._lwbuf
             if Xn is None:
                 Xn, lw = np.empty((self.N, 6), order="F"), np.empty(self.N)
-            self._propagate_numba(zz, rinv, lognorm, dt, epsT, Xn, lw)
+            self._propagate_numba(zz, rinv, lognorm, dt, epsT, Xn, lw, qT, lq)
             moments = (np.empty(6), np.empty((6, 6)))
             lse, ess = self._gen.normalise_moments(lw, Xn.T, *moments)
             self._Xbuf, self._lwbuf = self.X, self.logw  # recycle the old cloud's memory
@@ -191,7 +215,7 @@ class ParticleFilter(OnlineFilter):
             self._is_ekf, self.X.T, self.logw, b["Xn"].T, b["lwn"], b["Xr"].T, b["eps"],
             zz, rinv, lognorm, dt, self._q, self._lo, self._hi, self.constrained,
             self._dist, m.upper_length, m.gravity, self._key64, self.rng.pos,
-            self.ess_threshold, self.regularise, self.bandwidth, b["mean"], b["cov"], b["w"],
+            self.ess_threshold, self.regularise, self.bandwidth, self.shrink, b["mean"], b["cov"], b["w"],
             b["idx"], b["D"], info)
         lse, ess, resampled = float(info[0]), float(info[1]), bool(info[2])
         if lse == -np.inf:  # every weight vanished: the general path's handling
@@ -205,10 +229,28 @@ class ParticleFilter(OnlineFilter):
         return Estimate(time, b["mean"].copy(), b["cov"].copy(), ess=ess, resampled=resampled,
                         loglik=lse, n_missing=self._n_missing(z), collapsed=False)
 
-    def _propagate_numba(self, zz, rinv, lognorm, dt, epsT, Xout, lwout):
+    def _switch_regimes(self):
+        """Advance every particle's regime chains (2 N uniforms); returns the per-particle
+        variances qT (6, N) and log terms lq = -1/2 sum_k log qT[k] (N,)."""
+        u = self.rng.random((2, self.N))
+        qT = np.empty((6, self.N))
+        for i in (0, 1):
+            cum = self._cumS[i][self.R[i]]                     # (N, K) rows of the switch matrix
+            r = np.minimum(np.sum(u[i][:, None] >= cum, axis=1), cum.shape[1] - 1)
+            self.R[i] = r
+            qT[3 * i:3 * i + 3] = self._qtab[i][r].T
+        lq = -0.5 * np.sum(np.log(qT), axis=0)
+        return qT, lq
+
+    def _propagate_numba(self, zz, rinv, lognorm, dt, epsT, Xout, lwout, qT=None, lq=None):
         m = self.model
-        fn = self._gen.propagate_ekf if self.proposal == "ekf" else self._gen.propagate_bootstrap
-        args = (self.X.T, self.logw, zz, rinv, lognorm, dt, m.Q_diag, m.lower_bound, m.upper_bound,
+        if qT is None:
+            fn = self._gen.propagate_ekf if self.proposal == "ekf" else self._gen.propagate_bootstrap
+            qargs = (m.Q_diag,)
+        else:
+            fn = self._gen.propagate_ekf_pq if self.proposal == "ekf" else self._gen.propagate_bootstrap_pq
+            qargs = (qT, lq)
+        args = (self.X.T, self.logw, zz, rinv, lognorm, dt, *qargs, m.lower_bound, m.upper_bound,
                 self.constrained, self._dist, m.upper_length, m.gravity, epsT, Xout.T, lwout)
         if self._pool is None:
             fn(*args, 0, self.N)
@@ -244,6 +286,8 @@ class ParticleFilter(OnlineFilter):
                 w = np.exp(self.logw)
                 w /= w.sum()
             idx = self._resample_indices(w)
+            if self.R is not None:
+                self.R = self.R[:, idx]
             if self.regularise:
                 if self.backend == "numpy":
                     D = _kernel_factor(cov)
@@ -253,11 +297,12 @@ class ParticleFilter(OnlineFilter):
                 epsT = self.rng.normals_soa(self.N)
                 lo, hi = self.model.lower_bound, self.model.upper_bound
                 if self.backend == "numpy":
-                    X = ref.regularise(self.X, idx, D, self.bandwidth, epsT.T, lo, hi, self.constrained)
+                    X = ref.regularise(self.X, idx, D, self.bandwidth, epsT.T, lo, hi, self.constrained,
+                                       self.shrink, mean)
                 else:
                     X = np.empty((self.N, 6), order="F")
-                    self._k.regularise(self.X.T, idx, D, self.bandwidth, epsT, lo, hi,
-                                       self.constrained, X.T)
+                    self._k.regularise(self.X.T, idx, D, self.bandwidth, self.shrink, mean, epsT,
+                                       lo, hi, self.constrained, X.T)
             else:
                 X = np.asfortranarray(self.X[idx])
             self.X = X
@@ -266,7 +311,16 @@ class ParticleFilter(OnlineFilter):
         mean, cov = moments
         return Estimate(time, mean, cov, ess=float(ess), resampled=bool(resampled),
                         loglik=float(ll), n_missing=self._n_missing(z),
-                        collapsed=bool(collapsed))
+                        collapsed=bool(collapsed), regime_probs=self._regime_probs())
+
+    def _regime_probs(self):
+        """Posterior probability of each regime per link, (2, K) (None without regimes)."""
+        if self.R is None:
+            return None
+        w = np.exp(self.logw - np.max(self.logw))
+        w /= w.sum()
+        K = max(len(t) for t in self._qtab)
+        return np.stack([np.bincount(self.R[i], weights=w, minlength=K)[:K] for i in (0, 1)])
 
     def _n_missing(self, z):
         return int(np.count_nonzero(~np.isfinite(z)))

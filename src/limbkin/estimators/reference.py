@@ -30,14 +30,21 @@ def _log_transition(x, xp, q, lower, upper, constrained):
     return lf
 
 
-def propagate_ekf(model: LimbModel, X, logw, z, rinv, lognorm, dt, constrained, eps):
-    """Eqs. (16)-(19) for all particles; returns (X_new, logw_new)."""
-    q, lower, upper = model.Q_diag, model.lower_bound, model.upper_bound
+def propagate_ekf(model: LimbModel, X, logw, z, rinv, lognorm, dt, constrained, eps, q=None):
+    """Eqs. (16)-(19) for all particles; returns (X_new, logw_new).
+
+    ``q``: per-particle transition variances (N, 6) (jump-Markov regimes); then ``lognorm``
+    leaves out the transition's log-determinant, which is added per particle.
+    """
+    lower, upper = model.lower_bound, model.upper_bound
+    per_particle = q is not None
+    q = model.Q_diag if q is None else q
     xp = _predict(X, dt)
     hp = model.h(xp)
     H = model.jacobian(xp)                         # (N, m, 6)
     HR = H * rinv[None, :, None]
-    Lam = np.einsum("nki,nkj->nij", HR, H) + np.diag(1.0 / q)   # eq. (18), precision
+    iq = 1.0 / np.broadcast_to(q, xp.shape)
+    Lam = np.einsum("nki,nkj->nij", HR, H) + iq[:, :, None] * np.eye(6)   # eq. (18), precision
     b = np.einsum("nki,nk->ni", HR, z[None, :] - hp)
     C = np.linalg.cholesky(Lam)                    # Lambda = C C^T
     dmu = np.linalg.solve(Lam, b[..., None])[..., 0]
@@ -52,14 +59,18 @@ def propagate_ekf(model: LimbModel, X, logw, z, rinv, lognorm, dt, constrained, 
     lf = _log_transition(x, xp, q, lower, upper, constrained)
     res = z[None, :] - model.h(x)
     ll = -0.5 * np.sum(res**2 * rinv, axis=1) + lognorm
+    if per_particle:
+        ll = ll - 0.5 * np.sum(np.log(q), axis=1)
     with np.errstate(invalid="ignore"):
         lw = logw + ll + lf - logq
     return x, np.where(np.isnan(lw), -np.inf, lw)
 
 
-def propagate_bootstrap(model: LimbModel, X, logw, z, rinv, lognorm, dt, constrained, eps):
-    """Bootstrap: x ~ f(x | x_{t-1}), weight by the likelihood (and the indicator of C)."""
-    q, lower, upper = model.Q_diag, model.lower_bound, model.upper_bound
+def propagate_bootstrap(model: LimbModel, X, logw, z, rinv, lognorm, dt, constrained, eps, q=None):
+    """Bootstrap: x ~ f(x | x_{t-1}), weight by the likelihood (and the indicator of C).
+    ``q``: per-particle variances (N, 6) (regimes)."""
+    lower, upper = model.lower_bound, model.upper_bound
+    q = model.Q_diag if q is None else q
     xp = _predict(X, dt)
     x = kin.wrap_state(xp + np.sqrt(q) * eps)
     res = z[None, :] - model.h(x)
@@ -81,10 +92,12 @@ def normalise_moments(logw):
     return logw, lse, 1.0 / np.sum(w * w)
 
 
-def regularise(X, idx, D, bandwidth, eps, lower, upper, constrained):
-    """X[idx] + bandwidth * eps D^T; out-of-C jitter reverted for constrained filters."""
+def regularise(X, idx, D, bandwidth, eps, lower, upper, constrained, shrink=1.0, mean=None):
+    """mean + shrink (X[idx] - mean) + bandwidth * eps D^T; out-of-C jitter reverted to
+    X[idx] for constrained filters."""
     base = X[idx]
-    out = kin.wrap_state(base + bandwidth * eps @ D.T)
+    centre = base if shrink == 1.0 else mean + shrink * (base - mean)
+    out = kin.wrap_state(centre + bandwidth * eps @ D.T)
     if constrained:
         bad = ~np.all((out >= lower) & (out <= upper), axis=1)
         out[bad] = base[bad]

@@ -15,7 +15,10 @@ class Estimate:
     filters); ``resampled`` says whether the step resampled; ``loglik`` is the log predictive
     likelihood increment log p(z_t | z_{0:t-1}); ``n_missing`` counts the observation channels
     that were missing (NaN) and so not used; ``collapsed`` is True when every particle weight
-    vanished and the filter had to restart its weights (see ParticleFilter).
+    vanished and the filter had to restart its weights (see ParticleFilter); ``regime_probs``
+    (2, K), for models with jump-Markov regimes, is the posterior probability of each regime
+    (0 hold ... K-1 moving) of the upper arm and the forearm; ``minor_mode`` (RBPF) is the
+    probability mass of a second, separate group of upper-arm angles (0: one mode).
     """
 
     time: float
@@ -26,6 +29,8 @@ class Estimate:
     loglik: float = 0.0
     n_missing: int = 0
     collapsed: bool = False
+    regime_probs: np.ndarray | None = None   # (2, K): P(regime k) per link, jump-Markov models
+    minor_mode: float = float("nan")         # RBPF: mass of a second upper-arm-angle mode
 
     @property
     def sd(self) -> np.ndarray:
@@ -46,6 +51,8 @@ class FilterResult:
     n_missing: np.ndarray       # (T,) int
     collapsed: np.ndarray       # (T,) bool
     n_particles: int = 0
+    regime_probs: np.ndarray | None = None   # (T, 2, K) with jump-Markov regimes
+    minor_mode: np.ndarray | None = None     # (T,) RBPF: mass of a second upper-arm mode
 
     @property
     def sd(self) -> np.ndarray:
@@ -74,4 +81,8 @@ class FilterResult:
             n_missing=np.array([e.n_missing for e in estimates], int),
             collapsed=np.array([e.collapsed for e in estimates], bool),
             n_particles=n_particles,
+            regime_probs=(np.array([e.regime_probs for e in estimates], float)
+                          if estimates and estimates[0].regime_probs is not None else None),
+            minor_mode=(np.array([e.minor_mode for e in estimates], float)
+                        if estimates and np.isfinite(estimates[0].minor_mode) else None),
         )

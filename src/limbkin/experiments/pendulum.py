@@ -12,6 +12,8 @@ on the first trial (Test03 Trial 1), with the reference's time offset searched w
 +-0.3 s; every trial then gets its own offset with that geometry.  Bounds suit a joint
 bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2.  Filters
 start from the default prior (no ground truth; the chain hangs at rest at the start).
+Rows ``rbpf+fitted`` and ``rbpf-smoother+fitted`` (beyond the paper) use jump-Markov
+transition regimes fitted to the first trial's reference, like the geometry.
 """
 from __future__ import annotations
 
@@ -22,11 +24,11 @@ import numpy as np
 
 from ..calibration import apply_tilts, calibrate_with_reference
 from ..errors import InputError
-from ..estimators import filter, make_filter
+from ..estimators import PARTICLE_METHODS, estimate
 from ..io.raw import RawFormat, SensorMapping, read_raw
 from ..io.resample import uniform_grid
 from ..metrics import evaluate
-from ..model import LimbModel, Sensor
+from ..model import LimbModel, Sensor, fit_regimes, with_regimes
 from ..model.kinematics import STATE_NAMES
 from ..reference import angles_from_quaternions, kinematics, quaternions_on_grid
 
@@ -86,15 +88,27 @@ def trial_data(folder, test, trial, config):
     return model, grid, np.column_stack(cols), truth
 
 
-def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), configs=("DA", "IAG", "IA"),
+PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
+NEW_METHODS = ("rbpf+fitted", "rbpf-smoother+fitted")
+
+
+def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("DA", "IAG", "IA"),
         seed=0, progress=None):
-    """{config: {"calibration": report, method: [scores per trial]}}."""
+    """{config: {"calibration": report, method: [scores per trial]}}.
+
+    ``METHOD+fitted`` runs METHOD with jump-Markov regimes (k = 3) fitted by
+    :func:`limbkin.model.fit_regimes` to the first trial's reference (the calibration trial).
+    ``particles`` applies to the point-particle filters; the RBPF methods use their default.
+    """
     results = {}
     for cfg in configs:
         first = trial_data(folder, *TRIALS[0], cfg)
         model, grid, Z, truth = first
         cal = calibrate_with_reference(model, grid, Z, truth, sync_max_s=0.3)
         cmodel = replace(cal.model, name=model.name)
+        shifted = np.column_stack([np.interp(grid - cal.offset_s, grid, truth[:, k], left=np.nan,
+                                             right=np.nan) for k in range(6)])
+        fitted = with_regimes(cmodel, fit_regimes([(grid, shifted)], 3, name="pendulum"))
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
             _, g, Zt, Xt = first if (test, trial) == TRIALS[0] else trial_data(folder, test, trial, cfg)
@@ -103,7 +117,9 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), conf
             Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan)
                                   for k in range(6)])
             for meth in methods:
-                res = filter(make_filter(meth, cmodel, n_particles=particles, seed=seed), g, Zt)
+                name, _, variant = meth.partition("+")
+                res = estimate(name, fitted if variant == "fitted" else cmodel, g, Zt,
+                               n_particles=particles if name in PARTICLE_METHODS else None, seed=seed)
                 results[cfg][meth].append(evaluate(res.mean, Xs, res.sd))
                 if progress:
                     progress(f"{cfg} Test{test} Trial{trial} {meth}")
@@ -113,7 +129,7 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), conf
 def format_results(results, particles) -> str:
     lines = [f"RepoIMU pendulum, Tests 03-05 (9 trials), {particles} particles: normalised error "
              "(mean over trials; paper's Tables 7/8 layout)",
-             f"{'config':<7}{'method':<8}" + "".join(f"{c:>10}" for c in STATE_NAMES)
+             f"{'config':<7}{'method':<22}" + "".join(f"{c:>10}" for c in STATE_NAMES)
              + f"{'cover1 φ1':>11}{'cover1 φ2':>11}"]
     for cfg, r in results.items():
         for meth, runs in r.items():
@@ -121,7 +137,7 @@ def format_results(results, particles) -> str:
                 continue
             sc = np.array([[x["score"][c] for c in STATE_NAMES] for x in runs])
             cv = np.array([[x["cover1"]["phi1"], x["cover1"]["phi2"]] for x in runs])
-            lines.append(f"{cfg:<7}{meth:<8}" + "".join(f"{v:>10.4f}" for v in sc.mean(axis=0))
+            lines.append(f"{cfg:<7}{meth:<22}" + "".join(f"{v:>10.4f}" for v in sc.mean(axis=0))
                          + f"{cv[:, 0].mean():>11.2f}{cv[:, 1].mean():>11.2f}")
     lines.append("calibration (first trial):")
     for cfg, r in results.items():

@@ -1,6 +1,10 @@
 """The paper's simulation study: Table 4 (C-ERPF over the four configurations) and Table 5
 (four methods on I2A), our numbers beside the published ones.
 
+Rows ``METHOD+human`` (beyond the paper) run on the human-motion transition.  Particle
+counts: ``particles`` for every particle method, else each method's default (3000; 1024
+for the RBPF methods).
+
 Protocol (§IV-C): for each run r = 0 .. runs-1, one simulated protocol recording with motion
 seed ``seed + r`` (50 s at 50 Hz, sensors of Table 3), seen through every configuration;
 each estimator starts from the prior N(x_0, Q) around the true initial state, particle
@@ -16,9 +20,10 @@ import os
 import numpy as np
 
 from ..batch import process_pool
-from ..estimators import filter, make_filter
+from ..estimators import estimate
 from ..metrics import evaluate
-from ..model import LimbModel
+from ..model import LimbModel, with_regimes
+from ..model.regimes import BUILTIN
 from ..model.kinematics import STATE_NAMES
 from ..simulate import simulate
 
@@ -38,37 +43,43 @@ PUBLISHED = {
 }
 
 
+#: Table 5's rows: the paper's four methods, then limbkin's own (beyond the paper).  A row
+#: ``METHOD+human`` runs METHOD on the human-motion transition (limbkin.model.regimes).
+TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "rbpf-smoother+human")
+
+
 def table_rows(table: int, methods=None):
-    """(row label, layout, method) of a table."""
+    """(row label, layout, method) of a table; method may carry '+human'."""
     if table == 4:
         return [(cfg, cfg, "c-erpf") for cfg in PUBLISHED[4]]
     if table == 5:
-        return [(m, "I2A", m) for m in (methods or PUBLISHED[5])]
+        return [(m, "I2A", m) for m in (methods or TABLE5_METHODS)]
     raise ValueError(f"table must be 4 or 5, got {table}")
 
 
-def _one(layout, method, run_seed, duration, rate, particles, backend):
-    model = LimbModel.preset(layout)
-    rec = simulate(model, duration, rate, seed=run_seed)
-    flt = make_filter(method, model, n_particles=particles, seed=run_seed, x0=rec.truth[0],
-                      backend=backend)
-    res = filter(flt, rec.time, rec.Z)
+def _one(layout, method, run_seed, duration, rate, particles, backend, motion="protocol"):
+    sensors = LimbModel.preset(layout)
+    method, _, transition = method.partition("+")
+    model = with_regimes(sensors, BUILTIN[transition]) if transition else sensors
+    rec = simulate(sensors, duration, rate, seed=run_seed, motion=motion)
+    res = estimate(method, model, rec.time, rec.Z, n_particles=particles, seed=run_seed,
+                   x0=rec.truth[0], backend=backend)
     return evaluate(res.mean, rec.truth, res.sd)
 
 
-def reproduce(table: int, runs: int = 10, particles: int = 3000, seed: int = 0,
+def reproduce(table: int, runs: int = 10, particles: int | None = None, seed: int = 0,
               duration: float = 50.0, rate: float = 50.0, workers: int | None = None,
-              backend: str = "numba", methods=None, progress=None) -> dict:
+              backend: str = "numba", methods=None, progress=None, motion: str = "protocol") -> dict:
     """Run the study; returns ``{label: {"mean": {metric: (6,)}, "sd": ..., "runs": [...]}}``."""
     rows = table_rows(table, methods)
     jobs = [(label, layout, method, seed + r) for label, layout, method in rows for r in range(runs)]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     if workers == 1:
-        scores = [_one(layout, method, s, duration, rate, particles, backend)
+        scores = [_one(layout, method, s, duration, rate, particles, backend, motion)
                   for _, layout, method, s in jobs]
     else:
         with process_pool(workers) as pool:
-            futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend)
+            futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend, motion)
                     for _, layout, method, s in jobs]
             it = futs if progress is None else progress(futs)
             scores = [f.result() for f in it]
@@ -84,21 +95,29 @@ def reproduce(table: int, runs: int = 10, particles: int = 3000, seed: int = 0,
     return out
 
 
-def format_reproduction(table: int, result: dict, runs: int, particles: int) -> str:
-    """The paper's table layout: per row, published, ours (mean +- sd over runs), coverage."""
+def format_reproduction(table: int, result: dict, runs: int, particles: int,
+                        motion: str = "protocol") -> str:
+    """The paper's table layout: per row, published, ours (mean +- sd over runs), coverage.
+
+    The published numbers are shown for the paper's protocol motion only.
+    """
     what = ("Table 4: C-ERPF, normalised error per configuration" if table == 4
             else "Table 5: I2A, normalised error per method")
-    lines = [f"{what} ({runs} runs, {particles} particles)",
-             f"{'row':<8}{'source':<10}" + "".join(f"{c:>16}" for c in STATE_NAMES)]
+    if motion != "protocol":
+        what += f", {motion} motion (not the paper's; no published numbers)"
+    W = max(8, max((len(k) for k in result), default=0) + 2)
+    count = "default particle counts (3000; RBPF 1024)" if particles is None else f"{particles} particles"
+    lines = [f"{what} ({runs} runs, {count})",
+             f"{'row':<{W}}{'source':<10}" + "".join(f"{c:>16}" for c in STATE_NAMES)]
     for label, r in result.items():
-        pub = PUBLISHED[table].get(label)
+        pub = PUBLISHED[table].get(label) if motion == "protocol" else None
         if pub is not None:
-            lines.append(f"{label:<8}{'paper':<10}" + "".join(f"{v:>16.4f}" for v in pub))
+            lines.append(f"{label:<{W}}{'paper':<10}" + "".join(f"{v:>16.4f}" for v in pub))
         m, s = r["mean"]["score"], r["sd"]["score"]
-        lines.append(f"{'':<8}{'limbkin':<10}" + "".join(f"{a:>9.4f} ±{b:<6.4f}" for a, b in zip(m, s)))
+        lines.append(f"{'' if pub is not None else label:<{W}}{'limbkin':<10}" + "".join(f"{a:>9.4f} ±{b:<6.4f}" for a, b in zip(m, s)))
         c1, c2 = r["mean"]["cover1"], r["mean"]["cover2"]
-        lines.append(f"{'':<8}{'cover 1σ':<10}" + "".join(f"{a:>16.2f}" for a in c1))
-        lines.append(f"{'':<8}{'cover 2σ':<10}" + "".join(f"{a:>16.2f}" for a in c2))
+        lines.append(f"{'':<{W}}{'cover 1σ':<10}" + "".join(f"{a:>16.2f}" for a in c1))
+        lines.append(f"{'':<{W}}{'cover 2σ':<10}" + "".join(f"{a:>16.2f}" for a in c2))
     lines.append("score: mean |error| / range of the truth (paper's measure); ± is the sd over "
                  "runs; cover: fraction of samples with the truth inside ±1σ / ±2σ (ideal 0.68 / 0.95)")
     return "\n".join(lines)

@@ -172,6 +172,12 @@ def estimate_frame(result) -> pd.DataFrame:
         df["ess"] = result.ess
         df["resampled"] = result.resampled.astype(int)
         df["collapsed"] = result.collapsed.astype(int)
+    if result.minor_mode is not None:     # RBPF: mass of a second upper-arm-angle mode
+        df["minor_mode"] = result.minor_mode
+    if result.regime_probs is not None:   # jump-Markov models: P(regime k) per link
+        for i, link in enumerate(("upper", "forearm")):
+            for k in range(result.regime_probs.shape[2]):
+                df[f"p_regime{k}_{link}"] = result.regime_probs[:, i, k]
     return df
 
 

@@ -81,6 +81,9 @@ class LimbModel:
     sensors : sequence of :class:`Sensor`
     upper_length : L, length of segment 1 (m)
     q : per-step transition variances, 6 values (phi1, omega1, alpha1, phi2, omega2, alpha2)
+    regimes : optional :class:`~limbkin.model.regimes.Regimes` (hold / move switching noise);
+        particle filters then draw each particle's regimes, and ``q`` should be the
+        regimes' moment-matched variances (:func:`limbkin.model.with_regimes` sets both)
     lower, upper : bounds b and c of C (eq. 9)
     gravity : norm of g (m/s^2)
     name : a label (preset name or file)
@@ -93,6 +96,7 @@ class LimbModel:
     upper: tuple[float, ...] = DEFAULT_UPPER
     gravity: float = kin.GRAVITY
     name: str = "custom"
+    regimes: object = None   # limbkin.model.regimes.Regimes: jump-Markov transition noise
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     # ---- construction -------------------------------------------------------------
@@ -340,11 +344,28 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         t = doc["transition"]
         if not isinstance(t, dict):
             raise InputError(f"{source}: [transition] must be a table")
-        _unknown(t, {"q"}, f"{source}: transition")
-        if "q" not in t:
+        _unknown(t, {"q", "regimes"}, f"{source}: transition")
+        if "regimes" in t:
+            from . import regimes as rg
+
+            r = t["regimes"]
+            if isinstance(r, str):
+                if r.lower() not in rg.BUILTIN:
+                    raise InputError(f"{source}: transition.regimes: unknown model {r!r}: expected "
+                                     f"one of {', '.join(rg.BUILTIN)} or a table")
+                kw["regimes"] = rg.BUILTIN[r.lower()]
+            elif isinstance(r, dict):
+                kw["regimes"] = rg.from_dict(r, f"{source}: transition.regimes")
+            else:
+                raise InputError(f"{source}: transition.regimes: expected a name or a table")
+            kw["q"] = kw["regimes"].mixture_q()
+            if "q" in t:
+                raise InputError(f"{source}: transition: give either 'q' or 'regimes', not both")
+        elif "q" not in t:
             raise InputError(f"{source}: transition: missing key 'q'")
-        q = _vec(t["q"], f"{source}: transition.q", sizes=(3, 6), positive=True)
-        kw["q"] = q * 2 if len(q) == 3 else q
+        else:
+            q = _vec(t["q"], f"{source}: transition.q", sizes=(3, 6), positive=True)
+            kw["q"] = q * 2 if len(q) == 3 else q
     try:
         return LimbModel(sensors=tuple(sensors), upper_length=L, gravity=g, name=source, **kw)
     except InputError as e:

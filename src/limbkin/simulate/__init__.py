@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.limb import LimbModel
-from .motion import MOTIONS, SPEEDS, differentiate, protocol_angles, protocol_states
+from .motion import MOTION_KINDS, MOTIONS, SPEEDS, differentiate, protocol_angles, protocol_states
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,11 @@ class Recording:
     truth: np.ndarray | None = None
 
 
-def simulate(model: LimbModel, duration: float = 50.0, rate: float = 50.0, seed: int = 1) -> Recording:
+def simulate(model: LimbModel, duration: float = 50.0, rate: float = 50.0, seed: int = 1,
+             motion: str = "protocol") -> Recording:
+    """Noisy readings of ``model``'s sensors on ``motion`` (a name of ``MOTION_KINDS``)."""
+    if motion not in MOTION_KINDS:
+        raise InputError(f"motion: expected one of {', '.join(MOTION_KINDS)}, got {motion!r}")
     if not duration > 0 or not rate > 0:
         raise InputError(f"duration and rate must be positive, got {duration} s and {rate} Hz")
     if duration * rate < 10:
@@ -36,11 +40,11 @@ def simulate(model: LimbModel, duration: float = 50.0, rate: float = 50.0, seed:
     if rate < 2 * 8.0 + 1:
         raise InputError(f"rate: expected at least 17 Hz (the motion is low-passed at 8 Hz), got {rate}")
     motion_ss, noise_ss = np.random.SeedSequence(seed).spawn(2)
-    t, X = protocol_states(duration, rate, np.random.default_rng(motion_ss))
+    t, X = protocol_states(duration, rate, np.random.default_rng(motion_ss), motion)
     noise = np.random.default_rng(noise_ss).standard_normal((len(t), model.n_obs))
     Z = model.h(X) + noise * np.sqrt(model.R_diag)
     return Recording(t, Z, model.channels, X)
 
 
-__all__ = ["simulate", "Recording", "protocol_states", "protocol_angles", "differentiate",
+__all__ = ["MOTION_KINDS", "simulate", "Recording", "protocol_states", "protocol_angles", "differentiate",
            "MOTIONS", "SPEEDS"]

@@ -23,6 +23,10 @@ Amplitudes (rad, each drawn per block within the ranges below) keep the limb ins
 human ranges of §IV-C (phi1 in [-pi/6, pi], elbow phi2 in [0, pi], |omega| < 10 rad/s,
 alpha1 in [-40, 70], |alpha2| < 100 rad/s^2).
 
+Besides the protocol, :data:`MOTION_KINDS` offers free ``reaching`` (minimum-jerk moves of
+both joints between random postures, with holds) and ``sinusoidal`` motion (three sinusoids
+per joint), the harder test motions of the upper-arm/elbow split.
+
 Angular velocities and accelerations are obtained as in the paper: numerical
 differentiation (``numpy.gradient``) of the angles, followed by a zero-phase 4th-order
 Butterworth low-pass filter at 8 Hz (``scipy.signal.filtfilt``).
@@ -90,13 +94,7 @@ def protocol_angles(duration: float, rate: float, rng: np.random.Generator):
             tc += 2 * T + 2 * pause
         phi[sel] = seg
         prev_rest = rest
-    # postural sway
-    for j in range(2):
-        for _ in range(3):
-            f = rng.uniform(0.2, 0.8)
-            phi[:, j] += rng.uniform(0.003, 0.008) * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
-    phi[:, 1] = np.maximum(phi[:, 1], 0.02)
-    return t, phi[:, 0], phi[:, 1]
+    return t, *_sway(phi, t, rng)
 
 
 def differentiate(angle, rate, cutoff_hz: float = LOWPASS_HZ):
@@ -108,10 +106,70 @@ def differentiate(angle, rate, cutoff_hz: float = LOWPASS_HZ):
     return om, al
 
 
-def protocol_states(duration: float = 50.0, rate: float = 50.0, rng=None):
-    """True states (T, 6) [phi1, omega1, alpha1, phi2, omega2, alpha2] and time stamps."""
+def reaching_angles(duration: float, rate: float, rng: np.random.Generator):
+    """Time stamps and angles of free reaching: the arm goes from posture to posture.
+
+    Each movement is a minimum-jerk path of both joints at once from the current posture to
+    a target drawn uniformly in phi1 in [0, 1.5] rad (shoulder flexion), phi2 in [0.1, 2.2]
+    rad (elbow flexion), lasting 0.6-1.5 s; the arm then holds the target for 0.2-1.5 s.
+    The first movement starts from a random posture after a 0.5-1 s hold.  The same
+    postural sway as the protocol's is added.
+    """
+    n = int(round(duration * rate))
+    t = np.arange(n) / rate
+    cur = np.array([rng.uniform(0.0, 1.5), rng.uniform(0.1, 2.2)])
+    phi = np.tile(cur, (n, 1))
+    tc = rng.uniform(0.5, 1.0)
+    while tc < duration:
+        target = np.array([rng.uniform(0.0, 1.5), rng.uniform(0.1, 2.2)])
+        T = rng.uniform(0.6, 1.5)
+        s = _minjerk((t - tc) / T)[:, None]
+        sel = t >= tc
+        phi[sel] = cur + (target - cur) * s[sel]
+        cur = target
+        tc += T + rng.uniform(0.2, 1.5)
+    return t, *_sway(phi, t, rng)
+
+
+def sinusoidal_angles(duration: float, rate: float, rng: np.random.Generator):
+    """Time stamps and angles of smooth oscillating arm motion.
+
+    Each joint follows a centre plus three sinusoids: frequencies 0.15-0.8 Hz, amplitudes
+    drawn so that phi1 spans at most [0, 1.5] rad and phi2 [0.1, 2.2] rad (centres 0.75 and
+    1.15 rad, amplitudes summing to at most 0.7 and 0.95 rad), random phases.
+    """
+    n = int(round(duration * rate))
+    t = np.arange(n) / rate
+    phi = np.empty((n, 2))
+    for j, (centre, reach) in enumerate(((0.75, 0.7), (1.15, 0.95))):
+        amp = rng.dirichlet(np.ones(3)) * reach * rng.uniform(0.6, 1.0)
+        freq = rng.uniform(0.15, 0.8, 3)
+        ph = rng.uniform(0.0, 2.0 * np.pi, 3)
+        phi[:, j] = centre + np.sum(amp * np.sin(2.0 * np.pi * freq * t[:, None] + ph), axis=1)
+    return t, phi[:, 0], phi[:, 1]
+
+
+def _sway(phi, t, rng):
+    for j in range(2):
+        for _ in range(3):
+            f = rng.uniform(0.2, 0.8)
+            phi[:, j] += rng.uniform(0.003, 0.008) * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    phi[:, 1] = np.maximum(phi[:, 1], 0.02)
+    return phi[:, 0], phi[:, 1]
+
+
+#: Motion generators by name: ``name -> f(duration, rate, rng) -> (t, phi1, phi2)``.
+MOTION_KINDS = {"protocol": protocol_angles, "reaching": reaching_angles,
+                "sinusoidal": sinusoidal_angles}
+
+
+def protocol_states(duration: float = 50.0, rate: float = 50.0, rng=None, motion: str = "protocol"):
+    """True states (T, 6) [phi1, omega1, alpha1, phi2, omega2, alpha2] and time stamps.
+
+    ``motion``: a name of :data:`MOTION_KINDS` (the paper's protocol by default).
+    """
     rng = np.random.default_rng(rng)
-    t, p1, p2 = protocol_angles(duration, rate, rng)
+    t, p1, p2 = MOTION_KINDS[motion](duration, rate, rng)
     o1, a1 = differentiate(p1, rate)
     o2, a2 = differentiate(p2, rate)
     return t, np.stack([p1, o1, a1, p2, o2, a2], axis=1)

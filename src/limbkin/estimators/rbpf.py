@@ -1,0 +1,295 @@
+"""Rao-Blackwellised particle filter (RBPF) over transition regimes, and its offline smoother.
+
+For a model with jump-Markov transition noise (:mod:`limbkin.model.regimes`), the state is
+(regime path, continuous state x).  Given a regime path the continuous model is the
+paper's (linear transition, nonlinear observation), which an extended Kalman filter tracks
+with a mean *and a covariance*.  The RBPF therefore samples only the regimes and keeps one
+EKF per particle (Doucet, Gordon & Krishnamurthy 2001, "Particle filters for state
+estimation of jump Markov linear systems", with the EKF for the nonlinear observation):
+
+    for each particle i (an EKF (m_i, P_i) and regimes r_i = (r^1_i, r^2_i)):
+        r_i   ~ S(r_i, .)                                    regime switch, per link
+        m-_i  = proj_C(F m_i),  P-_i = F P_i F^T + diag(q^1_{r^1_i}, q^2_{r^2_i})
+        S_i   = H_i P-_i H_i^T + R,  K_i = P-_i H_i^T S_i^-1  (H_i = dh/dx at m-_i)
+        m_i   = proj_C(m-_i + K_i (z - h(m-_i))),  P_i Joseph form
+        w_i  <- w_i N(z; h(m-_i), S_i)                       (the EKF's predictive density)
+    resample (systematic) when ESS < threshold * N; estimate = moments of the mixture
+        mean = sum_i w_i m_i,  cov = sum_i w_i (P_i + (m_i - mean)(m_i - mean)^T)
+
+Why it helps on I2A: the weakly observed upper-arm/elbow split is carried by each EKF's
+covariance, not by the spread of point particles, so it neither collapses by resampling
+nor needs jitter; the regimes let the transition be tight while a limb holds still (no
+drift of the split) and loose while it moves.  With one regime (a model without regimes)
+every particle is the same C-EKF.
+
+**Several modes**: each estimate carries ``minor_mode``, the probability mass of a second,
+separate group of upper-arm angles among the particles (:func:`minor_mode_mass`; 0 when
+the particles agree): the mixture mean then lies between two arms, and the band covers
+both.
+
+**Offline smoother** (:class:`RBPFSmoother`): after the forward pass, the lineages of the
+``lineages`` heaviest final particles are traced back (their regime paths); along each, the
+iterated extended Kalman smoother (:func:`limbkin.estimators.smoothing.ieks`) fits the MAP
+trajectory with that path's per-step variances, started from the RBPF's filtered means;
+the answer is the mixture of these smoothed trajectories (Laplace covariances) weighted by
+the final weights.
+
+Randomness: a counter-based stream per filter (2 N uniforms per step for the regimes, one
+for systematic resampling); same seed, same output.  Missing channels (NaN) are skipped in
+the update; a fully missing sample is a prediction only.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import kinematics as kin
+from ..model.limb import LimbModel
+from .base import OnlineFilter, filter
+from .init import N_KALMAN_INIT, initial_particles, weighted_moments
+from .random import CounterRNG
+from .results import Estimate, FilterResult
+
+LOG2PI = math.log(2.0 * math.pi)
+
+
+def _regime_tables(model: LimbModel):
+    """Per link: variance table (K, 3), cumulative switch matrix (K, K), stationary pi."""
+    reg = model.regimes
+    if reg is None:
+        q = np.asarray(model.q, float)
+        return [(q[None, 3 * i:3 * i + 3], np.ones((1, 1)), np.ones(1)) for i in (0, 1)]
+    return [(reg.q_table(i), np.cumsum(reg.switch_matrix(i), axis=1), reg.stationary(i))
+            for i in (0, 1)]
+
+
+MODE_GAP = 4.0   # separation, in within-particle standard deviations, that makes two modes
+
+
+def minor_mode_mass(values, sds, w, gap: float = MODE_GAP) -> float:
+    """Probability mass of the smaller of two separated groups of particles along one
+    coordinate (0 when the particles form one group).
+
+    The particles' means are sorted and cut at the widest gap between neighbours (among
+    particles of weight > 1e-6 of the total); the cut separates two modes when that gap
+    exceeds ``gap`` times the weighted mean within-particle sd.  Used for the upper-arm
+    angle phi1: a second mode is a second upper-arm/elbow split that fits the data.
+    """
+    keep = w > 1e-6 * np.sum(w)
+    v, s, ww = values[keep], sds[keep], w[keep]
+    if len(v) < 2:
+        return 0.0
+    o = np.argsort(v, kind="stable")
+    v, ww = v[o], ww[o] / np.sum(ww)
+    gaps = np.diff(v)
+    k = int(np.argmax(gaps))
+    scale = float(np.sum(ww * s[o]))
+    if not gaps[k] > gap * max(scale, 1e-12):
+        return 0.0
+    below = float(np.sum(ww[:k + 1]))
+    return min(below, 1.0 - below)
+
+
+class RBPF(OnlineFilter):
+    """Regime-sampling particle filter with one (constrained) EKF per particle (module doc)."""
+
+    method = "rbpf"
+
+    def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
+                 ess_threshold: float = 0.5, history: bool = False):
+        super().__init__(model, x0)
+        if int(n_particles) < 1:
+            raise InputError(f"particles: expected at least 1, got {n_particles}")
+        if not 0.0 <= ess_threshold <= 1.0:
+            raise InputError(f"ess threshold: expected a fraction in [0, 1], got {ess_threshold}")
+        self.N = int(n_particles)
+        self.seed = seed
+        self.ess_threshold = ess_threshold
+        self.rng = CounterRNG(seed, "numpy")
+        self._tables = _regime_tables(model)
+        self.history = history
+        self.ancestors, self.regime_paths = [], []   # per step, when history is on
+        self.m = self.P = self.logw = self.R = None
+
+    @property
+    def n_particles(self) -> int:
+        return self.N
+
+    # ---- steps ---------------------------------------------------------------------
+    def _initialise(self, z, time):
+        md = self.model
+        if self.x0 is not None:
+            self.m = np.tile(md.project(self.x0), (self.N, 1))
+            self.P = np.tile(md.Q, (self.N, 1, 1))
+        else:
+            # the at-rest, posture-unknown prior of limbkin.estimators.init, which z_0 can
+            # leave multimodal (the upper-arm/elbow split): particles drawn from p(x_0 | z_0),
+            # resampled to equal weights, each the centre of a Gaussian kernel of covariance
+            # h^2 * (their covariance), h the Musso bandwidth for N -- a kernel mixture
+            X, lw, _ = initial_particles(md, z, max(self.N, N_KALMAN_INIT), self.rng, None, True)
+            _, cov = weighted_moments(X, lw)
+            w = np.exp(lw - np.max(lw))
+            w /= w.sum()
+            idx = np.minimum(np.searchsorted(np.cumsum(w), (self.rng.random() + np.arange(self.N)) / self.N),
+                             len(w) - 1)
+            h = (4.0 / (self.N * 8.0)) ** 0.1
+            self.m = X[idx].copy()
+            self.P = np.tile(h * h * cov + 1e-12 * np.eye(6), (self.N, 1, 1))
+        u = self.rng.random((2, self.N))
+        self.R = np.stack([np.minimum(np.searchsorted(np.cumsum(pi), u[i], side="right"), len(pi) - 1)
+                           for i, (_, _, pi) in enumerate(self._tables)]).astype(np.int64)
+        self.logw = np.full(self.N, -math.log(self.N))
+        ll = self._update(z) if self.x0 is not None else 0.0
+        if self.x0 is None:
+            self.logw = np.full(self.N, -math.log(self.N))
+        return self._finish(time, z, ll)
+
+    def _advance(self, z, dt, time):
+        md = self.model
+        u = self.rng.random((2, self.N))
+        qd = np.empty((self.N, 6))
+        for i, (qt, cum, _) in enumerate(self._tables):
+            r = np.minimum(np.sum(u[i][:, None] >= cum[self.R[i]], axis=1), len(qt) - 1)
+            self.R[i] = r
+            qd[:, 3 * i:3 * i + 3] = qt[r]
+        F = md.F(dt)
+        self.m = md.project(kin.wrap_state(self.m @ F.T))
+        P = F @ self.P @ F.T
+        P[:, range(6), range(6)] += qd
+        self.P = P
+        ll = self._update(z)
+        return self._finish(time, z, ll)
+
+    def _update(self, z) -> float:
+        """Joseph-form EKF update of every particle; weights times the predictive density.
+        Returns log sum_i w_{t-1,i} N(z; h(m-_i), S_i)."""
+        md = self.model
+        ok = np.isfinite(z)
+        if not ok.any():
+            return 0.0
+        Rk = md.R_diag[ok]
+        hp = md.h(self.m)[:, ok]
+        H = md.jacobian(self.m)[:, ok]
+        PHt = self.P @ np.swapaxes(H, 1, 2)                 # (N, 6, m)
+        S = H @ PHt
+        S[:, range(len(Rk)), range(len(Rk))] += Rk
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        C = np.linalg.cholesky(S)
+        y = z[ok] - hp
+        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)   # P H^T S^-1
+        self.m = md.project(kin.wrap_state(self.m + np.einsum("nij,nj->ni", K, y)))
+        A = np.eye(6) - K @ H
+        P = A @ self.P @ np.swapaxes(A, 1, 2) + (K * Rk) @ np.swapaxes(K, 1, 2)
+        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        v = np.linalg.solve(C, y[..., None])[..., 0]
+        ll = -0.5 * np.sum(v * v, axis=1) - np.sum(np.log(np.diagonal(C, axis1=1, axis2=2)), axis=1) \
+            - 0.5 * len(Rk) * LOG2PI
+        lw = self.logw + np.where(np.isfinite(ll), ll, -np.inf)
+        mx = np.max(lw)
+        if not np.isfinite(mx):   # nothing explains z: keep the particles, uniform weights
+            self.logw = np.full(self.N, -math.log(self.N))
+            return -np.inf
+        lse = mx + math.log(float(np.sum(np.exp(lw - mx))))
+        self.logw = lw - lse
+        return float(lse)
+
+    def _finish(self, time, z, ll) -> Estimate:
+        w = np.exp(self.logw)
+        w /= w.sum()
+        mean = w @ self.m
+        d = self.m - mean
+        cov = np.einsum("n,nij->ij", w, self.P) + (d * w[:, None]).T @ d
+        cov = 0.5 * (cov + cov.T)
+        ess = 1.0 / float(np.sum(w * w))
+        K = max(len(t[0]) for t in self._tables)
+        probs = np.stack([np.bincount(self.R[i], weights=w, minlength=K)[:K] for i in (0, 1)])
+        minor = minor_mode_mass(self.m[:, 0], np.sqrt(np.maximum(self.P[:, 0, 0], 0.0)), w)
+        resampled = ess < self.ess_threshold * self.N
+        if self.history:
+            self.regime_paths.append(self.R.copy())
+        if resampled:
+            idx = np.minimum(np.searchsorted(np.cumsum(w), (self.rng.random() + np.arange(self.N)) / self.N),
+                             self.N - 1)
+            self.m, self.P, self.R = self.m[idx], self.P[idx], self.R[:, idx]
+            self.logw = np.full(self.N, -math.log(self.N))
+        if self.history:
+            self.ancestors.append(idx if resampled else np.arange(self.N))
+        return Estimate(time, kin.wrap_state(mean), cov, ess=ess, resampled=bool(resampled),
+                        loglik=float(ll), n_missing=int(np.sum(~np.isfinite(z))),
+                        collapsed=bool(ll == -np.inf), regime_probs=probs, minor_mode=minor)
+
+    def lineage(self, j: int) -> np.ndarray:
+        """Particle indices (T,) of the ancestry of final particle ``j`` (needs history)."""
+        T = len(self.ancestors)
+        idx = np.empty(T, np.int64)
+        cur = j
+        for t in range(T - 1, -1, -1):
+            # ancestors[t] maps particles after step t's resampling to before it
+            cur = self.ancestors[t][cur]
+            idx[t] = cur
+        return idx
+
+
+class RBPFSmoother:
+    """Offline: RBPF forward pass, then IEKS along the heaviest lineages (module doc)."""
+
+    method = "rbpf-smoother"
+
+    def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
+                 lineages: int = 4, iterations: int = 8, ess_threshold: float = 0.5):
+        if int(lineages) < 1:
+            raise InputError(f"lineages: expected at least 1, got {lineages}")
+        self.model, self.x0 = model, x0
+        self.n_particles, self.seed = int(n_particles), seed
+        self.lineages, self.iterations, self.ess_threshold = int(lineages), int(iterations), ess_threshold
+
+    def smooth(self, time, Z, progress=None) -> FilterResult:
+        from .smoothing import ieks
+
+        md = self.model
+        time, Z = np.asarray(time, float), np.asarray(Z, float)
+        flt = RBPF(md, self.n_particles, seed=self.seed, x0=self.x0,
+                   ess_threshold=self.ess_threshold, history=True)
+        fwd = filter(flt, time, Z, progress)
+        # final weights are those before the last step's resampling
+        w_last = np.exp(flt.logw - np.max(flt.logw))
+        w_last /= w_last.sum()
+        order = np.argsort(-w_last, kind="stable")
+        seen, picks = set(), []
+        for j in order:
+            lin = flt.lineage(int(j))
+            key = lin[-1]
+            if key in seen:
+                continue
+            seen.add(key)
+            picks.append((int(j), lin))
+            if len(picks) == self.lineages:
+                break
+        tables = _regime_tables(md)
+        if self.x0 is not None:
+            m0, P0 = md.project(np.asarray(self.x0, float)), md.Q
+        else:
+            m0, P0 = fwd.mean[0], fwd.cov[0] + 1e-12 * np.eye(6)
+        means, covs, wts = [], [], []
+        T = len(time)
+        for j, lin in picks:
+            regs = np.stack([flt.regime_paths[t][:, lin[t]] for t in range(T)])
+            q = np.concatenate([tables[0][0][regs[:, 0]], tables[1][0][regs[:, 1]]], axis=1)
+            X, P, _ = ieks(md, time, Z, fwd.mean, m0, P0, self.iterations, q=q)
+            means.append(X)
+            covs.append(P)
+            wts.append(w_last[j])
+        wts = np.array(wts) / np.sum(wts)
+        means, covs = np.array(means), np.array(covs)
+        mean = np.einsum("l,lti->ti", wts, means)
+        d = means - mean
+        cov = np.einsum("l,ltij->tij", wts, covs) + np.einsum("l,lti,ltj->tij", wts, d, d)
+        minor = np.array([minor_mode_mass(means[:, t, 0], np.sqrt(np.maximum(covs[:, t, 0, 0], 0.0)), wts)
+                          for t in range(T)])
+        return FilterResult(method=self.method, time=time, mean=kin.wrap_state(mean), cov=cov,
+                            ess=fwd.ess, resampled=fwd.resampled,
+                            loglik_increments=fwd.loglik_increments, n_missing=fwd.n_missing,
+                            collapsed=fwd.collapsed, n_particles=self.n_particles,
+                            regime_probs=fwd.regime_probs, minor_mode=minor)

@@ -1,0 +1,178 @@
+"""Offline estimators: the Rauch-Tung-Striebel smoother and the iterated extended Kalman
+smoother (IEKS), a maximum-a-posteriori fit of the whole trajectory.
+
+Monitoring rarely needs the answer within one sample period, so an offline method may use
+the samples *after* t to estimate x_t.  Both methods here work on the model of §II: the
+linear transition x_t = F x_{t-1} + v_t, v_t ~ N(0, Q) (eqs. 6-8) and the observation
+z_t = h(x_t) + w_t, w_t ~ N(0, R) (eq. 12).
+
+**RTS smoother** (Rauch, Tung & Striebel 1965) on a model whose observation is linearised
+about a trajectory xbar_t, h(x) ~ h(xbar_t) + H_t (x - xbar_t) -- exact when h is linear
+(a gyroscope-only layout)::
+
+    forward (Kalman filter):  m-_t = F m_{t-1},  P-_t = F P_{t-1} F^T + Q,
+                              then one scalar Joseph-form update per observed channel
+    backward:                 G_t = P_t F^T (P-_{t+1})^-1
+                              ms_t = m_t + G_t (ms_{t+1} - m-_{t+1})
+                              Ps_t = P_t + G_t (Ps_{t+1} - P-_{t+1}) G_t^T   (symmetrised)
+
+**IEKS** (Bell 1994: the iterated Kalman smoother is Gauss-Newton on the MAP cost)::
+
+    J(x_0:T) = 1/2 |x_0 - m_0|^2_{P_0^-1} + 1/2 sum_t |x_t - F x_{t-1}|^2_{Q^-1}
+             + 1/2 sum_t |z_t - h(x_t)|^2_{R^-1} + 1/2 sum_t |dist(x_t, C)|^2 / s_C
+
+Each iteration relinearises h about the current trajectory and runs the RTS smoother; a
+Levenberg-Marquardt term (pseudo-observations x_t = xbar_t of variance 1/lambda,
+Särkkä & Svensson 2020) keeps steps inside the region where the linearisation holds, and a
+step is kept only if it lowers J.  The hard bounds of C (eq. 9) enter as an exterior
+penalty (pseudo-observations x_t,i = bound of variance ``s_C = 1e-6`` for the components
+outside C at the linearisation point).  The transition variances may vary per step
+(``q`` (T, 6)): the RBPF smoother (:mod:`limbkin.estimators.rbpf`) fits each sampled regime
+path that way.  The cost surface has local minima (the upper-arm/elbow split of I2A is
+weakly observed), so a good start matters: started from a C-ERPF pass under one Q it did
+not beat C-ERPF (README, "Upper-arm/elbow split"); started from the RBPF's means with a
+regime path it does.  The reported covariance is the Laplace approximation: the RTS
+covariance of the last linearisation (no damping terms).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..model.limb import LimbModel
+
+BOUND_VARIANCE = 1e-6
+
+
+@njit(cache=True)
+def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
+    """Kalman filter + RTS smoother on a linear-Gaussian model with diagonal noises.
+
+    F (T, 6, 6): F[t] maps x_{t-1} to x_t (F[0] unused); Qd (T, 6) the diagonal of the
+    transition covariance of step t-1 -> t (Qd[0] unused); Y (T, m) observations
+    (NaN = missing), H (T, m, 6), rv (m,) their variances; C (T, 6), cv (T, 6) direct
+    pseudo-observations of the state (cv = inf: none).  Writes smoothed means ms (T, 6),
+    covariances Ps (T, 6, 6) and filtered means mf_out (T, 6); returns log p(Y) of the
+    observations Y (pseudo-observations excluded).
+    """
+    T, m = Y.shape
+    Pp = np.empty((T, 6, 6))
+    mp = np.empty((T, 6))
+    Pf = np.empty((T, 6, 6))
+    x = m0.copy()
+    P = P0.copy()
+    ll = 0.0
+    for t in range(T):
+        if t > 0:
+            x = F[t] @ x
+            P = F[t] @ P @ F[t].T + np.diag(Qd[t])
+        mp[t] = x
+        Pp[t] = P
+        for r in range(m + 6):
+            if r < m:
+                y = Y[t, r]
+                if not np.isfinite(y):
+                    continue
+                h = H[t, r]
+                var = rv[r]
+            else:
+                var = cv[t, r - m]
+                if not np.isfinite(var):
+                    continue
+                y = C[t, r - m]
+                h = np.zeros(6)
+                h[r - m] = 1.0
+            Ph = P @ h
+            s = h @ Ph + var
+            k = Ph / s
+            e = y - h @ x
+            x = x + k * e
+            A = np.eye(6) - np.outer(k, h)
+            P = A @ P @ A.T + var * np.outer(k, k)
+            if r < m:
+                ll += -0.5 * (e * e / s + math.log(2.0 * math.pi * s))
+        P = 0.5 * (P + P.T)
+        Pf[t] = P
+        mf_out[t] = x
+        ms[t] = x
+        Ps[t] = P
+    for t in range(T - 2, -1, -1):
+        G = np.linalg.solve(Pp[t + 1], F[t + 1] @ Pf[t]).T   # Pf F^T Pp^-1 (symmetric P)
+        ms[t] = mf_out[t] + G @ (ms[t + 1] - mp[t + 1])
+        S = Pf[t] + G @ (Ps[t + 1] - Pp[t + 1]) @ G.T
+        Ps[t] = 0.5 * (S + S.T)
+    return ll
+
+
+def transition_matrices(model: LimbModel, time) -> np.ndarray:
+    """F (T, 6, 6) per step from the time stamps (F[0] is the identity)."""
+    time = np.asarray(time, float)
+    F = np.empty((len(time), 6, 6))
+    F[0] = np.eye(6)
+    for t in range(1, len(time)):
+        F[t] = model.F(time[t] - time[t - 1])
+    return F
+
+
+def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.0, q=None):
+    """RTS smoother of ``model`` linearised about ``xbar`` (T, 6) (exact for linear h).
+
+    Returns (means (T, 6), covariances (T, 6, 6), log p(Z) of the linearised model).
+    ``damping`` > 0 adds the Levenberg-Marquardt pseudo-observations x_t = xbar_t of
+    variance 1 / damping; components of xbar outside C add the bound penalty.
+    """
+    time, Z = np.asarray(time, float), np.asarray(Z, float)
+    T = len(time)
+    if xbar is None:
+        xbar = np.tile(np.asarray(m0, float), (T, 1))
+    hb, H = model.h(xbar), model.jacobian(xbar)
+    Y = Z - hb + np.einsum("tij,tj->ti", H, xbar)
+    lo, hi = model.lower_bound, model.upper_bound
+    C = np.clip(xbar, lo, hi)
+    cv = np.where((xbar < lo) | (xbar > hi), BOUND_VARIANCE, np.inf)
+    if damping > 0:   # both terms: combine the two pseudo-observations into one
+        both = np.isfinite(cv)
+        w_b, w_d = np.where(both, 1.0 / BOUND_VARIANCE, 0.0), damping
+        C = (w_b * C + w_d * xbar) / (w_b + w_d)
+        cv = 1.0 / (w_b + w_d) * np.ones_like(cv)
+    ms, Ps, mf = np.empty((T, 6)), np.empty((T, 6, 6)), np.empty((T, 6))
+    Qd = np.broadcast_to(model.Q_diag if q is None else q, (T, 6)).copy()
+    ll = _rts_pass(transition_matrices(model, time), Qd, Y, H, model.R_diag, C, cv,
+                   np.asarray(m0, float), np.asarray(P0, float), ms, Ps, mf)
+    return ms, Ps, float(ll)
+
+
+def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None) -> float:
+    """The IEKS objective J (module docstring) of a trajectory X (T, 6)."""
+    F = transition_matrices(model, time)
+    r = np.asarray(Z, float) - model.h(X)
+    J = 0.5 * float(np.sum(np.where(np.isfinite(r), r, 0.0) ** 2 / model.R_diag))
+    d = X[1:] - np.einsum("tij,tj->ti", F[1:], X[:-1])
+    qd = model.Q_diag if q is None else np.broadcast_to(q, (len(X), 6))[1:]
+    J += 0.5 * float(np.sum(d**2 / qd))
+    e = X[0] - m0
+    J += 0.5 * float(e @ np.linalg.solve(P0, e))
+    v = np.maximum(model.lower_bound - X, 0.0) + np.maximum(X - model.upper_bound, 0.0)
+    return J + 0.5 * float(np.sum(v**2)) / BOUND_VARIANCE
+
+
+def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
+         damping: float = 1.0, q=None):
+    """Levenberg-Marquardt IEKS from ``X_init``: returns (X, P (T, 6, 6), J).
+
+    ``q``: per-step transition variances (T, 6) (row t: step t-1 -> t), else the model's.
+    """
+    X = np.array(X_init, float)
+    J = map_cost(model, time, Z, X, m0, P0, q)
+    lam = damping
+    for _ in range(iterations):
+        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q)
+        Jn = map_cost(model, time, Z, Xn, m0, P0, q)
+        if Jn < J:
+            X, J, lam = Xn, Jn, lam / 3.0
+        else:
+            lam *= 5.0
+    _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q)
+    return X, P, J

@@ -1,0 +1,121 @@
+"""Transition covariance Q by maximum likelihood from reference trajectories.
+
+With the states known (a motion-capture reference, or a simulation's truth), the
+transition (6)-(8) makes the one-step residuals ``r_t = x_t - F(dt_t) x_{t-1}`` independent
+N(0, Q) draws, so the maximum-likelihood estimate of a diagonal Q is the mean of the squared
+residuals, component by component (angle residuals wrapped to ]-pi, pi]).  Steps where
+either state has a non-finite entry are left out; several recordings are pooled.
+
+Measured use (README, "Upper-arm/elbow split"): on simulated reaching the fitted Q is some
+five orders of magnitude tighter than the paper's on the angles; the particle filters lose
+track under it, the offline IEKS smoother can use it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .kinematics import ANGLE_INDICES, wrap_angle
+from .limb import LimbModel
+
+
+def transition_residuals(time, X) -> np.ndarray:
+    """One-step residuals (T-1, 6) of the constant-acceleration transition; NaN rows kept."""
+    time, X = np.asarray(time, float), np.asarray(X, float)
+    if X.ndim != 2 or X.shape[1] != 6 or X.shape[0] != time.shape[0]:
+        raise InputError(f"states must be (T, 6) with one row per time stamp, got {X.shape}")
+    dt = np.diff(time)
+    if np.any(~(dt > 0)):
+        raise InputError("time stamps must increase strictly")
+    R = np.empty((len(dt), 6))
+    for link in (0, 3):
+        p, w, a = (X[:-1, link + k] for k in range(3))
+        R[:, link] = X[1:, link] - (p + dt * w + 0.5 * dt * dt * a)
+        R[:, link + 1] = X[1:, link + 1] - (w + dt * a)
+        R[:, link + 2] = X[1:, link + 2] - a
+    R[:, list(ANGLE_INDICES)] = wrap_angle(R[:, list(ANGLE_INDICES)])
+    return R
+
+
+def fit_transition_q(recordings, floor: float = 1e-12) -> tuple[float, ...]:
+    """ML diagonal Q (6 per-step variances) from ``[(time, X), ...]`` reference trajectories.
+
+    ``floor`` keeps every variance positive (a layout needs q > 0).
+    """
+    res = [transition_residuals(t, X) for t, X in recordings]
+    R = np.concatenate(res) if res else np.empty((0, 6))
+    R = R[np.all(np.isfinite(R), axis=1)]
+    if len(R) < 2:
+        raise InputError("fitting Q needs at least two consecutive steps with finite states")
+    return tuple(float(v) for v in np.maximum(np.mean(R**2, axis=0), floor))
+
+
+def with_q(model: LimbModel, q) -> LimbModel:
+    """``model`` with the transition variances ``q``."""
+    from dataclasses import replace
+
+    return replace(model, q=tuple(float(v) for v in q))
+
+
+def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitted"):
+    """Jump-Markov transition noise (:class:`~limbkin.model.regimes.Regimes`) from
+    ``[(time, X), ...]`` reference trajectories, per link:
+
+    1. the one-step residuals of that link (3 components) are modelled as a mixture of ``k``
+       zero-mean Gaussians with diagonal covariances, fitted by EM (maximum likelihood;
+       deterministic start: the residual variances scaled by 10^(2j - k + 1), j = 0..k-1);
+    2. every step is labelled with its most responsible component, and the switching matrix
+       is the matrix of label-transition counts plus one (Laplace), row-normalised.
+
+    Components are ordered by their acceleration variance (regime 0 = the stillest).
+    """
+    from .regimes import Regimes
+
+    if k < 1:
+        raise InputError(f"regimes: expected k >= 1, got {k}")
+    res = [transition_residuals(t, X) for t, X in recordings]
+    qs, switches = [], []
+    for link in (0, 3):
+        chunks = [r[:, link:link + 3] for r in res]
+        R = np.concatenate(chunks) if chunks else np.empty((0, 3))
+        ok = np.all(np.isfinite(R), axis=1)
+        if ok.sum() < 10 * k:
+            raise InputError(f"fitting {k} regimes needs at least {10 * k} finite steps, got {int(ok.sum())}")
+        Rf = R[ok]
+        v = np.maximum(np.mean(Rf**2, axis=0), 1e-300)
+        V = np.array([v * 10.0 ** (2 * j - k + 1) for j in range(k)])
+        pi = np.full(k, 1.0 / k)
+        R2 = Rf**2
+        for _ in range(iterations):
+            ll = -0.5 * (R2 @ (1.0 / V).T + np.sum(np.log(V), axis=1)) + np.log(np.maximum(pi, 1e-300))
+            ll -= ll.max(axis=1, keepdims=True)
+            g = np.exp(ll)
+            g /= g.sum(axis=1, keepdims=True)
+            nk = g.sum(axis=0)
+            pi = nk / nk.sum()
+            V = np.maximum((g.T @ R2) / np.maximum(nk, 1e-300)[:, None], 1e-14)
+        order = np.argsort(V[:, 2])
+        V, g = V[order], g[:, order]
+        # labels on the full time base (non-finite steps break the chains)
+        counts = np.ones((k, k))
+        pos = 0
+        for r in chunks:
+            okc = np.all(np.isfinite(r), axis=1)
+            lab = np.full(len(r), -1)
+            lab[okc] = np.argmax(g[pos:pos + okc.sum()], axis=1)
+            pos += okc.sum()
+            a, b = lab[:-1], lab[1:]
+            sel = (a >= 0) & (b >= 0)
+            np.add.at(counts, (a[sel], b[sel]), 1.0)
+        qs.append(V.tolist())
+        switches.append((counts / counts.sum(axis=1, keepdims=True)).tolist())
+    return Regimes(q=tuple(qs), switch=tuple(switches), name=name)
+
+
+def with_regimes(model: LimbModel, regimes) -> LimbModel:
+    """``model`` with jump-Markov transition noise (and q set to its moment-matched mixture)."""
+    from dataclasses import replace
+
+    if regimes is None:
+        return replace(model, regimes=None)
+    return replace(model, regimes=regimes, q=regimes.mixture_q())

@@ -1,0 +1,131 @@
+"""Jump-Markov transition noise: human movement alternates between holding still and moving.
+
+The paper's transition (6)-(8) draws v_t ~ N(0, Q) with one Q for all time.  Human arm
+motion is intermittent: a limb holds a posture (its angular acceleration barely changes),
+then moves (the acceleration changes by several rad/s^2 per sample).  One Gaussian cannot
+be both: the paper's Q (loose) lets the I2A upper-arm/elbow split drift during holds, a Q
+fitted by maximum likelihood (tight, :func:`limbkin.model.fit_transition_q`) cannot follow
+a fast movement.  Here each link i carries a discrete regime r^i_t in {0 .. K_i - 1}, a
+Markov chain with switching matrix S^i (S^i[a, b] = P(r_t = b | r_{t-1} = a)), and
+
+    v^i_t | r^i_t = k  ~  N(0, diag(q^i_k)),   q^i_k = (var phi, var omega, var alpha) per step
+
+(a switching linear dynamical system, as in manoeuvring-target tracking).  Particle filters
+carry the regimes as part of each particle; Kalman filters (and the particle filters'
+initial prior) use the moment-matched Q = sum_k pi^i_k q^i_k, with pi^i the stationary
+distribution of S^i.
+
+``HUMAN`` is a 3-regime model (hold, slow, moving) fitted by :func:`limbkin.model.fit_regimes`
+to simulated protocol, reaching and sinusoidal motion (seeds 1000-1011, 50 s at 50 Hz; the
+evaluation seeds are 0-9); see the README for how it was measured and when to refit it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+LINKS = ("upper", "forearm")
+
+
+@dataclass(frozen=True)
+class Regimes:
+    """Per link (upper arm, forearm): variances ``q[i]`` (K_i x 3) and switching ``switch[i]``
+    (K_i x K_i, rows summing to 1)."""
+
+    q: tuple
+    switch: tuple
+    name: str = "custom"
+
+    def __post_init__(self):
+        q = tuple(tuple(tuple(float(v) for v in row) for row in link) for link in self.q)
+        s = tuple(tuple(tuple(float(v) for v in row) for row in link) for link in self.switch)
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "switch", s)
+        if len(q) != 2 or len(s) != 2:
+            raise InputError("regimes: expected tables for the two links (upper, forearm)")
+        for i, link in enumerate(LINKS):
+            k = len(q[i])
+            if k < 1 or any(len(r) != 3 for r in q[i]):
+                raise InputError(f"regimes: q_{link}: expected K rows of 3 variances (phi, omega, alpha)")
+            if any(not (v > 0 and np.isfinite(v)) for r in q[i] for v in r):
+                raise InputError(f"regimes: q_{link}: variances must be positive")
+            if len(s[i]) != k or any(len(r) != k for r in s[i]):
+                raise InputError(f"regimes: switch_{link}: expected a {k} x {k} matrix (K = {k} regimes)")
+            for a, r in enumerate(s[i]):
+                if any(not (0.0 <= v <= 1.0) for v in r) or abs(sum(r) - 1.0) > 1e-6:
+                    raise InputError(f"regimes: switch_{link}: row {a}: expected probabilities "
+                                     f"summing to 1, got {list(r)}")
+        # rows as given to 1e-6 (printed tables); used exactly normalised
+        s = tuple(tuple(tuple(v / sum(r) for v in r) for r in link) for link in s)
+        object.__setattr__(self, "switch", s)
+
+    @property
+    def sizes(self) -> tuple[int, int]:
+        return len(self.q[0]), len(self.q[1])
+
+    def q_table(self, link: int) -> np.ndarray:
+        return np.array(self.q[link], float)
+
+    def switch_matrix(self, link: int) -> np.ndarray:
+        return np.array(self.switch[link], float)
+
+    def stationary(self, link: int) -> np.ndarray:
+        """Stationary distribution pi of the link's switching chain (left eigenvector)."""
+        S = self.switch_matrix(link)
+        w, v = np.linalg.eig(S.T)
+        p = np.real(v[:, np.argmin(np.abs(w - 1.0))])
+        p = np.abs(p) / np.abs(p).sum()
+        return p
+
+    def mixture_q(self) -> tuple[float, ...]:
+        """Moment-matched per-step variances (6,): sum_k pi_k q_k per link."""
+        return tuple(float(v) for i in range(2) for v in self.stationary(i) @ self.q_table(i))
+
+    def as_toml(self) -> str:
+        def mat(m):
+            return "[" + ", ".join("[" + ", ".join(f"{v:.8g}" for v in r) + "]" for r in m) + "]"
+        return "\n".join(["[transition.regimes]"] +
+                         [f"q_{link} = {mat(self.q[i])}" for i, link in enumerate(LINKS)] +
+                         [f"switch_{link} = {mat(self.switch[i])}" for i, link in enumerate(LINKS)])
+
+
+#: Fitted by limbkin.model.fit_regimes(k=3) on simulated protocol, reaching and sinusoidal
+#: motion, seeds 1000-1011, 50 s at 50 Hz (tests/test_regimes.py re-fits and compares).
+#: Regimes per link: 0 hold, 1 slow, 2 moving.
+HUMAN = Regimes(
+    q=(((6.9212868e-14, 5.389102e-09, 5.2659183e-05),
+        (6.4237311e-12, 7.3393072e-06, 0.073277811),
+        (1.3724554e-08, 0.0003184086, 3.0528497)),
+       ((1.9488835e-13, 9.5926301e-09, 9.380017e-05),
+        (1.6428072e-11, 1.0169177e-05, 0.10137945),
+        (9.5458332e-08, 0.0015922289, 14.962903))),
+    switch=(((0.92840154, 0.068891987, 0.0027064709),
+             (0.031786779, 0.93127336, 0.036939862),
+             (0.0048516663, 0.15628728, 0.83886105)),
+            ((0.92113527, 0.077672218, 0.001192511),
+             (0.037869753, 0.92570725, 0.036422999),
+             (0.0033012985, 0.13527988, 0.86141882))),
+    name="human")
+
+#: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
+BUILTIN = {"human": HUMAN}
+
+
+def from_dict(d: dict, where: str) -> Regimes:
+    keys = {f"{p}_{link}" for p in ("q", "switch") for link in LINKS}
+    extra = set(d) - keys
+    if extra:
+        raise InputError(f"{where}: unknown key '{sorted(extra)[0]}' (expected {', '.join(sorted(keys))})")
+    missing = keys - set(d)
+    if missing:
+        raise InputError(f"{where}: missing key '{sorted(missing)[0]}'")
+    try:
+        return Regimes(q=(d["q_upper"], d["q_forearm"]), switch=(d["switch_upper"], d["switch_forearm"]),
+                       name=where)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{where}: expected arrays of numbers ({e})") from None
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None

@@ -1,0 +1,168 @@
+"""Jump-Markov (hold / moving) transition noise: the model object, its fit, its TOML form,
+and the particle filters that carry regimes (compiled vs reference, behaviour)."""
+import numpy as np
+import pytest
+
+from limbkin.errors import InputError
+from limbkin.estimators import filter, make_filter
+from limbkin.model import LimbModel, Regimes, fit_regimes, model_from_toml, with_regimes
+from limbkin.model.regimes import HUMAN
+from limbkin.simulate import simulate
+
+TWO = Regimes(q=(((1e-8, 1e-5, 0.01), (1e-6, 1e-3, 4.0)), ((2e-8, 2e-5, 0.02), (2e-6, 2e-3, 9.0))),
+              switch=(((0.95, 0.05), (0.1, 0.9)), ((0.9, 0.1), (0.2, 0.8))))
+
+
+def test_human_regimes_are_the_documented_fit():
+    """Provenance: the shipped table is fit_regimes(k=3) on the documented training set."""
+    recs = []
+    for motion in ("protocol", "reaching", "sinusoidal"):
+        for s in range(1000, 1012):
+            r = simulate(LimbModel.preset("I2A"), 50.0, 50.0, seed=s, motion=motion)
+            recs.append((r.time, r.truth))
+    fit = fit_regimes(recs, 3)
+    for i in (0, 1):
+        np.testing.assert_allclose(fit.q_table(i), HUMAN.q_table(i), rtol=1e-6)
+        np.testing.assert_allclose(fit.switch_matrix(i), HUMAN.switch_matrix(i), rtol=1e-6, atol=1e-9)
+
+
+def _simulate_switching(reg, n, rng):
+    """States from the jump-Markov transition itself (constant acceleration + regime noise)."""
+    F = LimbModel.F(0.02)
+    X = np.zeros((n, 6))
+    X[0] = [0.5, 0, 0, 1.0, 0, 0]
+    r = [0, 0]
+    labels = np.zeros((n, 2), int)
+    for k in range(1, n):
+        for i in (0, 1):
+            r[i] = rng.choice(2, p=reg.switch_matrix(i)[r[i]])
+        labels[k] = r
+        q = np.concatenate([reg.q_table(0)[r[0]], reg.q_table(1)[r[1]]])
+        X[k] = F @ X[k - 1] + rng.standard_normal(6) * np.sqrt(q)
+    return np.arange(n) * 0.02, X, labels
+
+
+def test_fit_regimes_recovers_a_simulated_switching_model():
+    rng = np.random.default_rng(5)
+    recs, labs = [], []
+    for _ in range(3):
+        t, X, lab = _simulate_switching(TWO, 4000, rng)
+        recs.append((t, X))
+        labs.append(lab[1:])
+    fit = fit_regimes(recs, 2)
+    lab = np.concatenate(labs)
+    for i in (0, 1):
+        n_k = np.bincount(lab[:, i], minlength=2)
+        tol = 5.0 * np.sqrt(2.0 / n_k)[:, None]           # sd of a variance estimate
+        assert np.all(np.abs(fit.q_table(i) / TWO.q_table(i) - 1.0) < tol)
+        S, S_fit = TWO.switch_matrix(i), fit.switch_matrix(i)
+        se = np.sqrt(S * (1 - S) / n_k[:, None])            # binomial error per row
+        assert np.all(np.abs(S_fit - S) < 5 * se + 2.0 / n_k[:, None])
+
+
+def test_stationary_distribution_and_moment_matched_q():
+    p = TWO.stationary(0)
+    np.testing.assert_allclose(p @ TWO.switch_matrix(0), p, atol=1e-12)
+    np.testing.assert_allclose(p, [2 / 3, 1 / 3], atol=1e-12)   # 0.05 pi0 = 0.1 pi1
+    m = with_regimes(LimbModel.preset("I2A"), TWO)
+    assert m.regimes is TWO
+    np.testing.assert_allclose(m.q[:3], p @ TWO.q_table(0))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (dict(q=(((1, 1, 1),), ((1, 1, -1),)), switch=(((1.0,),), ((1.0,),))), "positive"),
+    (dict(q=(((1, 1, 1),), ((1, 1, 1),)), switch=(((0.5,),), ((1.0,),))), "summing to 1"),
+    (dict(q=(((1, 1, 1), (2, 2, 2)), ((1, 1, 1),)), switch=(((1.0,),), ((1.0,),))), "2 x 2"),
+    (dict(q=(((1, 1),), ((1, 1, 1),)), switch=(((1.0,),), ((1.0,),))), "3 variances"),
+])
+def test_regimes_reject_bad_tables(bad, match):
+    with pytest.raises(InputError, match=match):
+        Regimes(**bad)
+
+
+LAYOUT = """upper_length = 0.3
+[[sensors]]
+name = "a"
+type = "accelerometer"
+segment = "forearm"
+distance = 0.25
+noise_var = 0.0036
+"""
+
+
+def test_layout_toml_takes_builtin_or_tabled_regimes(tmp_path):
+    p = tmp_path / "h.toml"
+    p.write_text(LAYOUT + '[transition]\nregimes = "human"\n')
+    m = model_from_toml(p)
+    assert m.regimes is HUMAN and m.q == HUMAN.mixture_q()
+    p.write_text(LAYOUT + "[transition]\n" + TWO.as_toml() + "\n")
+    m = model_from_toml(p)
+    np.testing.assert_allclose(m.regimes.q_table(1), TWO.q_table(1))
+    p.write_text(LAYOUT + '[transition]\nregimes = "walking"\n')
+    with pytest.raises(InputError, match="unknown model 'walking'"):
+        model_from_toml(p)
+    p.write_text(LAYOUT + '[transition]\nq = [1, 1, 1]\nregimes = "human"\n')
+    with pytest.raises(InputError, match="either 'q' or 'regimes'"):
+        model_from_toml(p)
+    p.write_text(LAYOUT + "[transition.regimes]\nq_upper = [[1, 1, 1]]\n")
+    with pytest.raises(InputError, match="transition.regimes: missing key"):
+        model_from_toml(p)
+
+
+# ---- particle filters with regimes -------------------------------------------------------
+@pytest.fixture(scope="module")
+def reaching():
+    m = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=3, motion="reaching")
+    return m, rec
+
+
+@pytest.mark.parametrize("method", ["c-erpf", "bootstrap"])
+@pytest.mark.parametrize("kernel", ["musso", "shrink"])
+def test_regime_filters_numba_equal_numpy(reaching, method, kernel):
+    m, rec = reaching
+    t, Z = rec.time[100:108], rec.Z[100:108].copy()
+    Z[3, 1] = np.nan
+    kw = dict(n_particles=300, seed=2, x0=rec.truth[100], kernel=kernel)
+    a = filter(make_filter(method, m, backend="numpy", **kw), t, Z)
+    b = filter(make_filter(method, m, backend="numba", **kw), t, Z)
+    assert a.resampled.any() == b.resampled.any() and (a.resampled == b.resampled).all()
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.cov, a.cov, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.loglik_increments, a.loglik_increments, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.regime_probs, a.regime_probs, rtol=1e-9, atol=1e-12)
+
+
+def test_regime_probabilities_follow_the_motion(reaching):
+    """The forearm's regime (0 hold, 1 slow, 2 moving) is higher while its acceleration
+    changes fast than while it holds, and the hold regime is likelier in holds."""
+    m, rec = reaching
+    res = filter(make_filter("c-erpf", m, n_particles=2000, seed=1, x0=rec.truth[0],
+                             kernel="shrink"), rec.time, rec.Z)
+    P = res.regime_probs
+    assert P.shape == (len(rec.time), 2, 3)
+    np.testing.assert_allclose(P.sum(axis=2), 1.0, atol=1e-9)
+    jerk = np.abs(np.gradient(rec.truth[:, 5], rec.time))
+    moving, still = jerk > 8.0, jerk < 0.3
+    assert moving.sum() > 20 and still.sum() > 20
+    level = P[:, 1] @ np.arange(3)       # expected regime index of the forearm
+    assert level[moving].mean() > level[still].mean() + 0.3
+    assert P[still, 1, 0].mean() > 2 * P[moving, 1, 0].mean()
+
+
+def test_regimes_with_one_shared_q_change_nothing_but_the_stream():
+    """A regime model whose every regime has the model's Q is the paper's model: the filter
+    then agrees with the regime-free filter within Monte Carlo error (measured over seeds)."""
+    base = LimbModel.preset("I2A")
+    q = (base.q[:3], base.q[:3])
+    same = Regimes(q=((q[0], q[0]), (q[1], q[1])), switch=(((0.9, 0.1), (0.3, 0.7)),) * 2)
+    m = with_regimes(base, same)
+    assert m.q == pytest.approx(base.q)
+    rec = simulate(base, 3.0, 50.0, seed=6)
+    runs = {name: np.array([filter(make_filter("c-erpf", mod, n_particles=500, seed=s,
+                                               x0=rec.truth[0]), rec.time, rec.Z).mean[-1]
+                            for s in range(8)])
+            for name, mod in (("plain", base), ("regimes", m))}
+    a, b = runs["plain"], runs["regimes"]
+    se = np.sqrt(a.var(axis=0, ddof=1) / 8 + b.var(axis=0, ddof=1) / 8)
+    assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 4 * se + 1e-12)

@@ -1,0 +1,137 @@
+"""Offline smoothing (RTS, IEKS) and the fitted transition covariance.
+
+The RTS smoother is compared with an independent textbook Rauch-Tung-Striebel smoother on
+the linear-Gaussian gyroscope-only model (exact answer); the IEKS must converge to that
+same answer on the linear model and lower its MAP cost on the nonlinear one.
+"""
+import numpy as np
+import pytest
+
+from limbkin.errors import InputError
+from limbkin.estimators import estimate
+from limbkin.estimators.smoothing import ieks, map_cost, rts_smooth
+from limbkin.model import LimbModel, fit_transition_q, transition_residuals, with_q
+from limbkin.simulate import simulate
+
+from test_linear_gaussian import X0, gyro_model, simulate_linear
+
+
+def textbook_rts(model, Z):
+    """Independent KF (simple form, matrix inverses) + RTS, prior N(X0, Q) at t = 0."""
+    F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
+    H = model.jacobian(np.zeros(6))[0]
+    x, P = X0.copy(), Q.copy()
+    mf, Pf, mp, Pp = [], [], [], []
+    for t, z in enumerate(Z):
+        if t:
+            x, P = F @ x, F @ P @ F.T + Q
+        mp.append(x)
+        Pp.append(P)
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        x = x + K @ (z - H @ x)
+        P = (np.eye(6) - K @ H) @ P
+        mf.append(x)
+        Pf.append(P)
+    ms, Ps = [mf[-1]], [Pf[-1]]
+    for t in range(len(Z) - 2, -1, -1):
+        G = Pf[t] @ F.T @ np.linalg.inv(Pp[t + 1])
+        ms.insert(0, mf[t] + G @ (ms[0] - mp[t + 1]))
+        Ps.insert(0, Pf[t] + G @ (Ps[0] - Pp[t + 1]) @ G.T)
+    return np.array(ms), np.array(Ps)
+
+
+def loose_box(model):
+    """The gyro model with bounds far away (the exact linear smoother has no bounds)."""
+    return LimbModel(sensors=model.sensors, q=model.q, lower=(-1e3,) * 6, upper=(1e3,) * 6,
+                     name=model.name)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_rts_matches_textbook_smoother_on_linear_gaussian_model(seed):
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, seed)
+    ms, Ps, _ = rts_smooth(m, t, Z, X0, m.Q)
+    ref_m, ref_P = textbook_rts(m, Z)
+    np.testing.assert_allclose(ms, ref_m, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(Ps, ref_P, rtol=1e-6, atol=1e-12)
+
+
+def test_rts_skips_missing_channels_like_a_shorter_observation():
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 3)
+    Zm = Z.copy()
+    Zm[5:9, 1] = np.nan
+    a, _, _ = rts_smooth(m, t, Zm, X0, m.Q)
+    b, _, _ = rts_smooth(m, t, Z, X0, m.Q)
+    assert np.all(np.isfinite(a))
+    assert np.max(np.abs(a - b)) > 1e-6   # the missing samples changed the answer
+
+
+def test_ieks_converges_to_the_rts_answer_on_a_linear_model():
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 4)
+    start = np.tile(X0, (len(t), 1)) + 0.3
+    X, P, J = ieks(m, t, Z, start, X0, m.Q, iterations=25)
+    ref_m, ref_P = textbook_rts(m, Z)
+    np.testing.assert_allclose(X, ref_m, atol=1e-6)
+    np.testing.assert_allclose(P, ref_P, rtol=1e-6, atol=1e-12)
+    assert J <= map_cost(m, t, Z, ref_m, X0, m.Q) + 1e-6
+
+
+def test_ieks_with_per_step_variances_equals_the_rts_of_that_model():
+    """A per-step q (T, 6) is honoured: on the linear model the IEKS answer with a
+    time-varying q is the textbook smoother of the same time-varying model."""
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 5)
+    q = np.tile(m.Q_diag, (len(t), 1))
+    q[10:20] *= 50.0
+    X, _, _ = ieks(m, t, Z, np.tile(X0, (len(t), 1)), X0, m.Q, iterations=25, q=q)
+    ms, _, _ = rts_smooth(m, t, Z, X0, m.Q, q=q)
+    np.testing.assert_allclose(X, ms, atol=1e-6)
+    Xc, _, _ = ieks(m, t, Z, np.tile(X0, (len(t), 1)), X0, m.Q, iterations=25)
+    assert np.max(np.abs(Xc - X)) > 1e-4          # and it differs from the constant-q answer
+
+
+def test_ieks_lowers_the_map_cost_of_its_start_on_i2a():
+    model = LimbModel.preset("I2A")
+    rec = simulate(model, 4.0, 50.0, seed=3, motion="reaching")
+    init = estimate("c-erpf", model, rec.time, rec.Z, n_particles=300, seed=1, x0=rec.truth[0])
+    J0 = map_cost(model, rec.time, rec.Z, init.mean, rec.truth[0], model.Q)
+    X, _, J = ieks(model, rec.time, rec.Z, init.mean, rec.truth[0], model.Q, iterations=6)
+    assert np.isfinite(J) and J < J0
+    assert abs(J - map_cost(model, rec.time, rec.Z, X, rec.truth[0], model.Q)) < 1e-6 * J
+
+
+# ---- Q by maximum likelihood ------------------------------------------------------------
+def test_fit_q_recovers_the_variances_of_a_simulated_transition():
+    """Trajectories drawn from x_t = F x_{t-1} + N(0, Q): the ML estimate's relative error
+    has sd sqrt(2 / n); allow 4 of them."""
+    q = np.array([1e-6, 1e-4, 0.3, 4e-6, 2e-4, 0.5])
+    rng = np.random.default_rng(7)
+    F = LimbModel.F(0.02)
+    recs = []
+    for _ in range(4):
+        X = np.empty((1500, 6))
+        X[0] = [0.5, 0.0, 0.0, 1.0, 0.0, 0.0]
+        for k in range(1, len(X)):
+            X[k] = F @ X[k - 1] + rng.standard_normal(6) * np.sqrt(q)
+        recs.append((np.arange(len(X)) * 0.02, X))
+    fitted = np.array(fit_transition_q(recs))
+    n = 4 * 1499
+    assert np.all(np.abs(fitted / q - 1.0) < 4.0 * np.sqrt(2.0 / n))
+
+
+def test_fit_q_uses_the_time_stamps_and_skips_missing_states():
+    t = np.array([0.0, 0.01, 0.03, 0.04, 0.05])
+    X = np.zeros((5, 6))
+    X[:, 1] = 2.0                     # constant velocity: angle grows by 2 dt
+    X[:, 0] = 2.0 * t
+    X[3, 4] = np.nan
+    R = transition_residuals(t, X)
+    np.testing.assert_allclose(R[:, 0], 0.0, atol=1e-15)   # uneven steps fitted exactly
+    assert np.isnan(R[2, 4]) and np.isnan(R[3, 4])
+    q = fit_transition_q([(t, X)])
+    assert all(v > 0 for v in q)
+    with pytest.raises(InputError, match="increase"):
+        transition_residuals(t[::-1], X)
+    assert with_q(LimbModel.preset("I2A"), q).q == q
