@@ -123,3 +123,33 @@ def test_calibrate_command_recovers_a_misplaced_sensor(tmp_path):
     assert abs(doc["sensors"][1]["distance"] - 0.3) < 0.01
     assert main(["estimate", str(tmp_path / "rec.csv"), "--layout", str(out), "--particles", "200",
                  "-o", str(tmp_path / "est.csv")]) == 0
+
+
+def test_rbpf_with_the_human_transition_and_regime_columns(tmp_path):
+    rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
+    assert main(["simulate", "--motion", "reaching", "--duration", "4", "--seed", "2", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    assert main(["estimate", str(rec), "--method", "rbpf", "--transition", "human", "--particles", "64",
+                 "-o", str(est)]) == 0
+    header = est.read_text().splitlines()[0].split(",")
+    assert "minor_mode" in header and "p_regime2_forearm" in header
+    p = run("estimate", rec, "--method", "rbpf-smoother", "--transition", "walking", "-o", est)
+    assert p.returncode == 2 and "invalid choice" in p.stderr
+
+
+def test_calibrate_fit_q_writes_the_fitted_transition(tmp_path):
+    rec, truth, out = (tmp_path / n for n in ("rec.csv", "truth.csv", "cal.toml"))
+    main(["simulate", "--motion", "reaching", "--duration", "10", "-o", str(rec), "--truth", str(truth)])
+    p = run("calibrate", rec, "--layout", "I2A", "--reference", truth, "--fit-q", "-o", out)
+    assert p.returncode == 0, p.stderr
+    import tomllib
+
+    q = tomllib.loads(out.read_text())["transition"]["q"]
+    assert len(q) == 6 and q[0] < 1e-6   # angles: far tighter than the paper's 1e-4
+    p = run("calibrate", rec, "--layout", "I2A", "--fit-q", "-o", out)
+    assert p.returncode == 2 and "--fit-q needs --reference" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_reproduce_rejects_unknown_rows():
+    p = run("reproduce", "--table", "5", "--runs", "1", "--methods", "c-erpf,rbpf+walking")
+    assert p.returncode == 2 and "rbpf+walking" in p.stderr and "Traceback" not in p.stderr

@@ -58,3 +58,31 @@ def test_short_recordings_stay_inside_C_too(duration):
     for seed in range(3):
         rec = simulate(m, duration, 50.0, seed)
         assert m.in_bounds(rec.truth).all(), (duration, seed)
+
+
+@pytest.mark.parametrize("motion", ["reaching", "sinusoidal"])
+@pytest.mark.parametrize("seed", range(4))
+def test_reaching_and_sinusoidal_motion_stay_inside_C_and_move_both_joints(motion, seed):
+    m = LimbModel.preset("I2A")
+    rec = simulate(m, 50.0, 50.0, seed, motion=motion)
+    assert m.in_bounds(rec.truth).all()
+    assert np.ptp(rec.truth[:, 0]) > 0.3 and np.ptp(rec.truth[:, 3]) > 0.3
+    # both joints move at once (reaching moves them together; sinusoids run throughout)
+    both = (np.abs(rec.truth[:, 1]) > 0.2) & (np.abs(rec.truth[:, 4]) > 0.2)
+    assert both.mean() > 0.1
+    again = simulate(m, 50.0, 50.0, seed, motion=motion)
+    np.testing.assert_array_equal(rec.truth, again.truth)
+
+
+def test_reaching_has_holds_and_sinusoidal_has_none():
+    m = LimbModel.preset("I2A")
+    still = {}
+    for motion in ("reaching", "sinusoidal"):
+        X = simulate(m, 50.0, 50.0, 3, motion=motion).truth
+        still[motion] = np.mean((np.abs(X[:, 1]) < 0.05) & (np.abs(X[:, 4]) < 0.05))
+    assert still["reaching"] > 0.2 and still["sinusoidal"] < 0.05
+
+
+def test_unknown_motion_is_an_input_error():
+    with pytest.raises(InputError, match="motion: expected one of protocol, reaching, sinusoidal"):
+        simulate(LimbModel.preset("I2A"), 5.0, 50.0, 1, motion="walking")

@@ -120,5 +120,14 @@ def run(quick: bool = False, out=print):
     res = filter(ekf, rec.time, rec.Z)
     el = time.perf_counter() - t0
     out(f"EKF: {len(res.time) / el:,.0f} samples/s ({len(res.time) / el / RATE:.0f}x real time)")
+    from .model import with_regimes
+    from .model.regimes import HUMAN
+
+    rb = make_filter("rbpf", with_regimes(model, HUMAN), seed=0, x0=rec.truth[0])
+    rb.step(rec.Z[0], rec.time[0])
+    _steps(rb, rec, 3, 1)
+    _, per_rb = _steps(rb, rec, 50 if quick else 250, 4)
+    out(f"RBPF, 1024 EKFs, human regimes: median {np.median(per_rb) * 1e3:.2f} ms per sample "
+        f"({1.0 / np.median(per_rb) / RATE:.1f}x real time)")
     return {"filters": rows, "wearers": w, "online_median_s": float(np.median(per)),
-            "ekf_samples_per_s": len(res.time) / el}
+            "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb))}

@@ -23,7 +23,8 @@ Entry points of a generated module (same arguments as the reference's, structure
     propagate_ekf_pq(..., qT, lq, ...), propagate_bootstrap_pq(...)   # per-particle q
         (jump-Markov regimes): qT (6, N) variances, lq (N,) = -1/2 sum_k log qT[k]
     normalise_moments(logw, XT, mean, cov)   # eqs. (15), (17) and the ESS
-    fused_step(...)   # a whole filter step (draws, propagation, resampling) in one call
+    fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc, key, pos,
+               mean, cov, w, idx, D, info)   # a whole filter step in one call
 """
 from __future__ import annotations
 
@@ -223,14 +224,25 @@ def _bootstrap_body(structure, L, ind):
 
 _FUSED = '''
 @njit(nogil=True)
-def fused_step(ekf, XT, logw, XnT, lwn, XrT, epsT, z, rinv, lognorm, dt, q, lower, upper,
-               constrained, dist, L, g, key, pos, ess_frac, regularise_on, bandwidth, shrink, mean,
-               cov, w, idx, D, info):
+def fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc, key, pos,
+               mean, cov, w, idx, D, info):
     """One whole step of Table 1 in compiled code: draws, propagation and weights (eq. 16),
     normalisation and moments (eqs. 15, 17), and when ESS < ess_frac N systematic resampling,
     regularisation (or plain copies) and the new cloud's moments.  Consumes the random
-    stream exactly as ParticleFilter's Python orchestration does.  info = (log-sum of the
-    incoming weights, ESS, resampled 0/1); returns the new stream position."""
+    stream exactly as ParticleFilter's Python orchestration does.  The scalars come packed
+    in ``sc`` (fewer arguments for the dispatcher to check): (ekf, lognorm, dt, constrained,
+    L, g, ess_frac, regularise_on, bandwidth, shrink).  info = (log-sum of the incoming
+    weights, ESS, resampled 0/1); returns the new stream position."""
+    ekf = sc[0] != 0.0
+    lognorm = sc[1]
+    dt = sc[2]
+    constrained = sc[3] != 0.0
+    L = sc[4]
+    g = sc[5]
+    ess_frac = sc[6]
+    regularise_on = sc[7] != 0.0
+    bandwidth = sc[8]
+    shrink = sc[9]
     n = logw.shape[0]
     fill_normals(key, pos, epsT.reshape(-1))
     pos += 6 * n

@@ -137,6 +137,10 @@ class ParticleFilter(OnlineFilter):
                         "lwn": np.empty(N), "eps": np.empty((6, N)), "w": np.empty(N),
                         "idx": np.empty(N, np.int64), "D": np.empty((6, 6)), "mean": np.empty(6),
                         "cov": np.empty((6, 6)), "info": np.empty(3)}
+            # the fused kernel's packed scalars; lognorm (1) and dt (2) change per step
+            self._sc = np.array([float(self._is_ekf), 0.0, 0.0, float(constrained),
+                                 model.upper_length, model.gravity, ess_threshold,
+                                 float(regularise), self.bandwidth, self.shrink])
 
     @property
     def n_particles(self) -> int:
@@ -161,11 +165,14 @@ class ParticleFilter(OnlineFilter):
         return self._finish(time, z, ess, ll, False)
 
     def _obs_terms(self, z):
-        """(z with missing set to 0, R^-1 with missing set to 0, constant of the log weight)."""
+        """(z with missing set to 0, R^-1 with missing set to 0, constant of the log weight);
+        also sets ``self._nmiss``, the number of missing channels."""
+        if self._full_terms is not None and math.isfinite(float(z.sum())):   # the usual case
+            self._nmiss = 0
+            return z, *self._full_terms
         mask = np.isfinite(z)
         full = bool(mask.all())
-        if full and self._full_terms is not None:
-            return z, *self._full_terms
+        self._nmiss = int(mask.size - np.count_nonzero(mask))
         m = self.model
         R = m.R_diag
         rinv = np.where(mask, 1.0 / R, 0.0)
@@ -209,25 +216,25 @@ class ParticleFilter(OnlineFilter):
 
     def _advance_fused(self, zz, rinv, lognorm, dt, time, z):
         """The numba path in one compiled call (systematic resampling, one thread)."""
-        m, b = self.model, self._fb
-        info = b["info"]
+        b, sc = self._fb, self._sc
+        sc[1] = lognorm
+        sc[2] = dt
+        Xn, Xr, lwn, info, mean, cov = b["Xn"], b["Xr"], b["lwn"], b["info"], b["mean"], b["cov"]
         self.rng.pos = self._gen.fused_step(
-            self._is_ekf, self.X.T, self.logw, b["Xn"].T, b["lwn"], b["Xr"].T, b["eps"],
-            zz, rinv, lognorm, dt, self._q, self._lo, self._hi, self.constrained,
-            self._dist, m.upper_length, m.gravity, self._key64, self.rng.pos,
-            self.ess_threshold, self.regularise, self.bandwidth, self.shrink, b["mean"], b["cov"], b["w"],
-            b["idx"], b["D"], info)
-        lse, ess, resampled = float(info[0]), float(info[1]), bool(info[2])
+            self.X.T, self.logw, Xn.T, lwn, Xr.T, b["eps"], zz, rinv, self._q, self._lo, self._hi,
+            self._dist, sc, self._key64, self.rng.pos, mean, cov, b["w"], b["idx"], b["D"], info)
+        lse, ess, resampled = info[0], info[1], info[2] != 0.0
+        m = self.model
         if lse == -np.inf:  # every weight vanished: the general path's handling
             Xn = np.asfortranarray(m.project(b["Xn"]) if self.constrained else b["Xn"].copy())
             self.X, self.logw = Xn, np.full(self.N, -math.log(self.N))
             return self._finish(time, z, float(self.N), lse, True, None)
         new = "Xr" if resampled else "Xn"
         old_X, old_lw = self.X, self.logw
-        self.X, self.logw = b[new], b["lwn"]
+        self.X, self.logw = (Xr if resampled else Xn), lwn
         b[new], b["lwn"] = old_X, old_lw
-        return Estimate(time, b["mean"].copy(), b["cov"].copy(), ess=ess, resampled=resampled,
-                        loglik=lse, n_missing=self._n_missing(z), collapsed=False)
+        return Estimate(time, mean.copy(), cov.copy(), ess=float(ess), resampled=bool(resampled),
+                        loglik=float(lse), n_missing=self._nmiss, collapsed=False)
 
     def _switch_regimes(self):
         """Advance every particle's regime chains (2 N uniforms); returns the per-particle
