@@ -106,7 +106,12 @@ def format_reproduction(table: int, result: dict, runs: int, particles: int,
     if motion != "protocol":
         what += f", {motion} motion (not the paper's; no published numbers)"
     W = max(8, max((len(k) for k in result), default=0) + 2)
-    count = "default particle counts (3000; RBPF 1024)" if particles is None else f"{particles} particles"
+    if particles is not None:
+        count = f"{particles} particles"
+    elif table == 4:
+        count = "3000 particles"
+    else:
+        count = "default particle counts (3000; RBPF 1024)"
     lines = [f"{what} ({runs} runs, {count})",
              f"{'row':<{W}}{'source':<10}" + "".join(f"{c:>16}" for c in STATE_NAMES)]
     for label, r in result.items():
