@@ -149,3 +149,20 @@ def test_minor_mode_mass_finds_two_separated_groups_only():
     w2 = np.concatenate([np.full(150, 1.0), np.full(50, 1.0 / 3.0)])    # weights count, not heads
     assert minor_mode_mass(two, np.full(200, 0.05), w2) == pytest.approx(50 / 3 / (150 + 50 / 3))
     assert minor_mode_mass(two, np.full(200, 0.5), w) == 0.0             # wide particles overlap
+
+
+@pytest.mark.parametrize("x0", [True, False])
+def test_rbpf_compiled_update_equals_numpy_reference(x0):
+    m = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 3.0, 50.0, seed=4, motion="reaching")
+    Z = rec.Z.copy()
+    Z[30, 2] = np.nan
+    kw = dict(seed=2, x0=rec.truth[0] if x0 else None)
+    a = filter(RBPF(m, 200, backend="numpy", **kw), rec.time, Z)
+    b = filter(RBPF(m, 200, backend="numba", **kw), rec.time, Z)
+    assert (a.resampled == b.resampled).all() and a.resampled.any()
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.cov, a.cov, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(b.loglik_increments, a.loglik_increments, rtol=1e-9, atol=1e-9)
+    with pytest.raises(InputError, match="backend"):
+        RBPF(m, 10, backend="cuda")

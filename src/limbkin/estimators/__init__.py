@@ -48,7 +48,7 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
     ``kernel``, ``backend``, ``threads``.  They tune particle filters only; Kalman filters
     have none of these parts and accept and ignore them, and the RBPF uses only
-    ``ess_threshold``, so one call serves every method.  Unknown option names are an error
+    ``ess_threshold`` and ``backend``, so one call serves every method.  Unknown option names are an error
     for every method.  ``n_particles``: None for the method's default (see above).
     """
     unknown = set(particle_options) - PARTICLE_OPTIONS
@@ -60,7 +60,8 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
         n_particles = DEFAULT_PARTICLES.get(key, 3000)
     if key == "rbpf":
         return RBPF(model, n_particles, seed=seed, x0=x0,
-                    ess_threshold=particle_options.get("ess_threshold", 0.5))
+                    ess_threshold=particle_options.get("ess_threshold", 0.5),
+                    backend=particle_options.get("backend", "numba"))
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
@@ -85,7 +86,8 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
                              f"{', '.join(sorted(PARTICLE_OPTIONS))}")
         n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles
         return RBPFSmoother(model, n, seed=seed, x0=x0,
-                            ess_threshold=particle_options.get("ess_threshold", 0.5)
+                            ess_threshold=particle_options.get("ess_threshold", 0.5),
+                            backend=particle_options.get("backend", "numba")
                             ).smooth(time, Z, progress)
     flt = make_filter(method, model, n_particles=n_particles, seed=seed, x0=x0, **particle_options)
     return filter(flt, time, Z, progress)

@@ -34,6 +34,10 @@ trajectory with that path's per-step variances, started from the RBPF's filtered
 the answer is the mixture of these smoothed trajectories (Laplace covariances) weighted by
 the final weights.
 
+Backends: ``numba`` (default; the per-particle covariance prediction and EKF update
+written out in compiled loops) and ``numpy`` (batched ``numpy.linalg``, the reference):
+same draws, same results to round-off (tested).
+
 Randomness: a counter-based stream per filter (2 N uniforms per step for the regimes, one
 for systematic resampling); same seed, same output.  Missing channels (NaN) are skipped in
 the update; a fully missing sample is a prediction only.
@@ -43,6 +47,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from ..errors import InputError
 from ..model import kinematics as kin
@@ -53,6 +58,132 @@ from .random import CounterRNG
 from .results import Estimate, FilterResult
 
 LOG2PI = math.log(2.0 * math.pi)
+BACKENDS = ("numba", "numpy")
+
+
+@njit(cache=True, nogil=True)
+def _predict_cov_kernel(P, F, qd):
+    """In place, per particle: P <- F P F^T + diag(qd)."""
+    n = P.shape[0]
+    T = np.empty((6, 6))
+    for p in range(n):
+        Pp = P[p]
+        for i in range(6):
+            for j in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += F[i, k] * Pp[k, j]
+                T[i, j] = acc
+        for i in range(6):
+            for j in range(i, 6):
+                acc = 0.0
+                for k in range(6):
+                    acc += T[i, k] * F[j, k]
+                Pp[i, j] = acc
+                Pp[j, i] = acc
+            Pp[i, i] += qd[p, i]
+
+
+@njit(cache=True, nogil=True)
+def _update_kernel(P, H, y, Rk, dm, ll):
+    """Per particle, the Joseph-form EKF update written out (the NumPy path's algebra):
+    S = H P H^T + R (symmetrised), S = C C^T, K = P H^T S^-1, dm = K y,
+    P <- (I - K H) P (I - K H)^T + K R K^T (symmetrised), ll = log N(y; 0, S)
+    (-inf where S is not positive definite)."""
+    n, m = y.shape
+    PHt = np.empty((6, m))
+    S = np.empty((m, m))
+    C = np.empty((m, m))
+    K = np.empty((6, m))
+    A = np.empty((6, 6))
+    T = np.empty((6, 6))
+    half_log2pi = 0.5 * math.log(2.0 * math.pi)
+    for p in range(n):
+        Pp, Hp = P[p], H[p]
+        for i in range(6):
+            for r in range(m):
+                acc = 0.0
+                for k in range(6):
+                    acc += Pp[i, k] * Hp[r, k]
+                PHt[i, r] = acc
+        for r in range(m):
+            for c in range(m):
+                acc = 0.0
+                for k in range(6):
+                    acc += Hp[r, k] * PHt[k, c]
+                S[r, c] = acc
+        for r in range(m):
+            for c in range(r):
+                v = 0.5 * (S[r, c] + S[c, r])
+                S[r, c] = v
+                S[c, r] = v
+            S[r, r] += Rk[r]
+        ok = True
+        logdet = 0.0
+        for c in range(m):   # Cholesky S = C C^T
+            d = S[c, c]
+            for k in range(c):
+                d -= C[c, k] * C[c, k]
+            if not d > 0.0:
+                ok = False
+                break
+            C[c, c] = math.sqrt(d)
+            logdet += math.log(C[c, c])
+            for r in range(c + 1, m):
+                v = S[r, c]
+                for k in range(c):
+                    v -= C[r, k] * C[c, k]
+                C[r, c] = v / C[c, c]
+        if not ok:
+            ll[p] = -np.inf
+            for i in range(6):
+                dm[p, i] = 0.0
+            continue
+        for i in range(6):   # K[i] solves S K[i]^T = PHt[i]^T (two triangular solves)
+            for r in range(m):
+                v = PHt[i, r]
+                for k in range(r):
+                    v -= C[r, k] * K[i, k]
+                K[i, r] = v / C[r, r]
+            for r in range(m - 1, -1, -1):
+                v = K[i, r]
+                for k in range(r + 1, m):
+                    v -= C[k, r] * K[i, k]
+                K[i, r] = v / C[r, r]
+        for i in range(6):
+            acc = 0.0
+            for r in range(m):
+                acc += K[i, r] * y[p, r]
+            dm[p, i] = acc
+            for j in range(6):
+                acc = 0.0
+                for r in range(m):
+                    acc += K[i, r] * Hp[r, j]
+                A[i, j] = (1.0 if i == j else 0.0) - acc
+        for i in range(6):
+            for j in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += A[i, k] * Pp[k, j]
+                T[i, j] = acc
+        for i in range(6):
+            for j in range(i, 6):
+                acc = 0.0
+                for k in range(6):
+                    acc += T[i, k] * A[j, k]
+                for r in range(m):
+                    acc += K[i, r] * Rk[r] * K[j, r]
+                Pp[i, j] = acc
+                Pp[j, i] = acc
+        q = 0.0   # v = C^-1 y
+        vv = np.empty(m)
+        for r in range(m):
+            v = y[p, r]
+            for k in range(r):
+                v -= C[r, k] * vv[k]
+            vv[r] = v / C[r, r]
+            q += vv[r] * vv[r]
+        ll[p] = -0.5 * q - logdet - m * half_log2pi
 
 
 def _regime_tables(model: LimbModel):
@@ -98,8 +229,11 @@ class RBPF(OnlineFilter):
     method = "rbpf"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 ess_threshold: float = 0.5, history: bool = False):
+                 ess_threshold: float = 0.5, history: bool = False, backend: str = "numba"):
         super().__init__(model, x0)
+        if backend not in BACKENDS:
+            raise InputError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        self.backend = backend
         if int(n_particles) < 1:
             raise InputError(f"particles: expected at least 1, got {n_particles}")
         if not 0.0 <= ess_threshold <= 1.0:
@@ -156,9 +290,12 @@ class RBPF(OnlineFilter):
             qd[:, 3 * i:3 * i + 3] = qt[r]
         F = md.F(dt)
         self.m = md.project(kin.wrap_state(self.m @ F.T))
-        P = F @ self.P @ F.T
-        P[:, range(6), range(6)] += qd
-        self.P = P
+        if self.backend == "numba":
+            _predict_cov_kernel(self.P, F, qd)
+        else:
+            P = F @ self.P @ F.T
+            P[:, range(6), range(6)] += qd
+            self.P = P
         ll = self._update(z)
         return self._finish(time, z, ll)
 
@@ -172,6 +309,12 @@ class RBPF(OnlineFilter):
         Rk = md.R_diag[ok]
         hp = md.h(self.m)[:, ok]
         H = md.jacobian(self.m)[:, ok]
+        if self.backend == "numba":
+            y = np.ascontiguousarray(z[ok] - hp)
+            dm, ll = np.empty((self.N, 6)), np.empty(self.N)
+            _update_kernel(self.P, np.ascontiguousarray(H), y, np.ascontiguousarray(Rk), dm, ll)
+            self.m = md.project(kin.wrap_state(self.m + dm))
+            return self._reweight(ll)
         PHt = self.P @ np.swapaxes(H, 1, 2)                 # (N, 6, m)
         S = H @ PHt
         S[:, range(len(Rk)), range(len(Rk))] += Rk
@@ -186,6 +329,10 @@ class RBPF(OnlineFilter):
         v = np.linalg.solve(C, y[..., None])[..., 0]
         ll = -0.5 * np.sum(v * v, axis=1) - np.sum(np.log(np.diagonal(C, axis1=1, axis2=2)), axis=1) \
             - 0.5 * len(Rk) * LOG2PI
+        return self._reweight(ll)
+
+    def _reweight(self, ll) -> float:
+        """w_i <- w_i exp(ll_i), normalised; returns the log of the sum before normalising."""
         lw = self.logw + np.where(np.isfinite(ll), ll, -np.inf)
         mx = np.max(lw)
         if not np.isfinite(mx):   # nothing explains z: keep the particles, uniform weights
@@ -238,12 +385,14 @@ class RBPFSmoother:
     method = "rbpf-smoother"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 lineages: int = 4, iterations: int = 8, ess_threshold: float = 0.5):
+                 lineages: int = 4, iterations: int = 8, ess_threshold: float = 0.5,
+                 backend: str = "numba"):
         if int(lineages) < 1:
             raise InputError(f"lineages: expected at least 1, got {lineages}")
         self.model, self.x0 = model, x0
         self.n_particles, self.seed = int(n_particles), seed
         self.lineages, self.iterations, self.ess_threshold = int(lineages), int(iterations), ess_threshold
+        self.backend = backend
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
         from .smoothing import ieks
@@ -251,7 +400,7 @@ class RBPFSmoother:
         md = self.model
         time, Z = np.asarray(time, float), np.asarray(Z, float)
         flt = RBPF(md, self.n_particles, seed=self.seed, x0=self.x0,
-                   ess_threshold=self.ess_threshold, history=True)
+                   ess_threshold=self.ess_threshold, history=True, backend=self.backend)
         fwd = filter(flt, time, Z, progress)
         # final weights are those before the last step's resampling
         w_last = np.exp(flt.logw - np.max(flt.logw))
