@@ -23,9 +23,10 @@ conventions:
   layouts    presets D2A, DA, IAG, I2A (paper Table 2, geometry of Table 3) or a .toml file
 """
 
-METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap (online filters; default c-erpf: the paper's "
-               "constrained extended regularised particle filter) | ieks (offline MAP smoother "
-               "over the whole recording)")
+METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; default c-erpf: the "
+               "paper's constrained extended regularised particle filter; rbpf: Rao-Blackwellised "
+               "PF over transition regimes, use with --transition human) | rbpf-smoother (offline, "
+               "over the whole recording; best on I2A arm motion)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
 TRANSITIONS = ("layout", "human")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
