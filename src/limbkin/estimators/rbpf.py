@@ -61,27 +61,32 @@ LOG2PI = math.log(2.0 * math.pi)
 BACKENDS = ("numba", "numpy")
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _sandwich(A, Pp, T):
+    """In place: Pp <- A Pp A^T (6 x 6, filled symmetrically); T is scratch."""
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += A[i, k] * Pp[k, j]
+            T[i, j] = acc
+    for i in range(6):
+        for j in range(i, 6):
+            acc = 0.0
+            for k in range(6):
+                acc += T[i, k] * A[j, k]
+            Pp[i, j] = acc
+            Pp[j, i] = acc
+
+
 @njit(cache=True, nogil=True)
 def _predict_cov_kernel(P, F, qd):
     """In place, per particle: P <- F P F^T + diag(qd)."""
-    n = P.shape[0]
     T = np.empty((6, 6))
-    for p in range(n):
-        Pp = P[p]
+    for p in range(P.shape[0]):
+        _sandwich(F, P[p], T)
         for i in range(6):
-            for j in range(6):
-                acc = 0.0
-                for k in range(6):
-                    acc += F[i, k] * Pp[k, j]
-                T[i, j] = acc
-        for i in range(6):
-            for j in range(i, 6):
-                acc = 0.0
-                for k in range(6):
-                    acc += T[i, k] * F[j, k]
-                Pp[i, j] = acc
-                Pp[j, i] = acc
-            Pp[i, i] += qd[p, i]
+            P[p, i, i] += qd[p, i]
 
 
 @njit(cache=True, nogil=True)
@@ -160,6 +165,8 @@ def _update_kernel(P, H, y, Rk, dm, ll):
                 for r in range(m):
                     acc += K[i, r] * Hp[r, j]
                 A[i, j] = (1.0 if i == j else 0.0) - acc
+        # (I - K H) P (I - K H)^T + K R K^T in one accumulation per entry (not _sandwich
+        # plus a second sum: the rounding, and so the published tables, depend on the order)
         for i in range(6):
             for j in range(6):
                 acc = 0.0
