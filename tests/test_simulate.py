@@ -86,3 +86,9 @@ def test_reaching_has_holds_and_sinusoidal_has_none():
 def test_unknown_motion_is_an_input_error():
     with pytest.raises(InputError, match="motion: expected one of protocol, reaching, sinusoidal"):
         simulate(LimbModel.preset("I2A"), 5.0, 50.0, 1, motion="walking")
+
+
+def test_too_short_a_recording_is_an_input_error_not_a_traceback():
+    with pytest.raises(InputError, match="at least 16 samples"):
+        simulate(LimbModel.preset("I2A"), 0.3, 50.0, 1)          # 15 samples
+    assert len(simulate(LimbModel.preset("I2A"), 0.32, 50.0, 1).time) == 16

@@ -18,6 +18,10 @@ from ..model.limb import LimbModel
 from .motion import MOTION_KINDS, MOTIONS, SPEEDS, differentiate, protocol_angles, protocol_states
 
 
+#: the zero-phase 4th-order low-pass of the simulated velocities pads 15 samples each side
+MIN_SAMPLES = 16
+
+
 @dataclass(frozen=True)
 class Recording:
     """Sensor readings on a time base; ``truth`` (T, 6) when known (simulation)."""
@@ -35,8 +39,9 @@ def simulate(model: LimbModel, duration: float = 50.0, rate: float = 50.0, seed:
         raise InputError(f"motion: expected one of {', '.join(MOTION_KINDS)}, got {motion!r}")
     if not duration > 0 or not rate > 0:
         raise InputError(f"duration and rate must be positive, got {duration} s and {rate} Hz")
-    if duration * rate < 10:
-        raise InputError(f"a recording needs at least 10 samples (duration x rate = {duration * rate:g})")
+    if int(round(duration * rate)) < MIN_SAMPLES:
+        raise InputError(f"a recording needs at least {MIN_SAMPLES} samples (duration x rate = "
+                         f"{duration * rate:g}): the velocities come from a zero-phase low-pass filter")
     if rate < 2 * 8.0 + 1:
         raise InputError(f"rate: expected at least 17 Hz (the motion is low-passed at 8 Hz), got {rate}")
     motion_ss, noise_ss = np.random.SeedSequence(seed).spawn(2)
