@@ -98,6 +98,11 @@ def test_layout_toml_takes_builtin_or_tabled_regimes(tmp_path):
     p.write_text(LAYOUT + "[transition]\n" + TWO.as_toml() + "\n")
     m = model_from_toml(p)
     np.testing.assert_allclose(m.regimes.q_table(1), TWO.q_table(1))
+    from limbkin.calibration import Calibration, layout_toml
+
+    back = tmp_path / "back.toml"                 # calibrate's writer keeps the regimes
+    back.write_text(layout_toml(Calibration(m, {}, 0.0, {}, 0)))
+    np.testing.assert_allclose(model_from_toml(back).regimes.switch_matrix(0), TWO.switch_matrix(0))
     p.write_text(LAYOUT + '[transition]\nregimes = "walking"\n')
     with pytest.raises(InputError, match="unknown model 'walking'"):
         model_from_toml(p)

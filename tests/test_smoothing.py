@@ -10,7 +10,8 @@ import pytest
 from limbkin.errors import InputError
 from limbkin.estimators import estimate
 from limbkin.estimators.smoothing import ieks, map_cost, rts_smooth
-from limbkin.model import LimbModel, fit_transition_q, transition_residuals, with_q
+from limbkin.model import LimbModel, fit_transition_q, transition_residuals, with_q, with_regimes
+from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
 from test_linear_gaussian import X0, gyro_model, simulate_linear
@@ -27,9 +28,11 @@ def textbook_rts(model, Z):
             x, P = F @ x, F @ P @ F.T + Q
         mp.append(x)
         Pp.append(P)
-        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
-        x = x + K @ (z - H @ x)
-        P = (np.eye(6) - K @ H) @ P
+        ok = np.isfinite(z)                       # missing channels: rows left out
+        Hk, Rk = H[ok], R[np.ix_(ok, ok)]
+        K = P @ Hk.T @ np.linalg.inv(Hk @ P @ Hk.T + Rk)
+        x = x + K @ (z[ok] - Hk @ x)
+        P = (np.eye(6) - K @ Hk) @ P
         mf.append(x)
         Pf.append(P)
     ms, Ps = [mf[-1]], [Pf[-1]]
@@ -61,9 +64,12 @@ def test_rts_skips_missing_channels_like_a_shorter_observation():
     t, Z = simulate_linear(m, 3)
     Zm = Z.copy()
     Zm[5:9, 1] = np.nan
-    a, _, _ = rts_smooth(m, t, Zm, X0, m.Q)
+    Zm[12] = np.nan                              # a whole sample: prediction only
+    a, Pa, _ = rts_smooth(m, t, Zm, X0, m.Q)
+    ref_m, ref_P = textbook_rts(m, Zm)
+    np.testing.assert_allclose(a, ref_m, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(Pa, ref_P, rtol=1e-6, atol=1e-12)
     b, _, _ = rts_smooth(m, t, Z, X0, m.Q)
-    assert np.all(np.isfinite(a))
     assert np.max(np.abs(a - b)) > 1e-6   # the missing samples changed the answer
 
 
@@ -130,8 +136,18 @@ def test_fit_q_uses_the_time_stamps_and_skips_missing_states():
     R = transition_residuals(t, X)
     np.testing.assert_allclose(R[:, 0], 0.0, atol=1e-15)   # uneven steps fitted exactly
     assert np.isnan(R[2, 4]) and np.isnan(R[3, 4])
+    assert np.isfinite(R[:, :3]).all()           # the other link's steps are kept
     q = fit_transition_q([(t, X)])
     assert all(v > 0 for v in q)
     with pytest.raises(InputError, match="increase"):
         transition_residuals(t[::-1], X)
     assert with_q(LimbModel.preset("I2A"), q).q == q
+    assert with_q(with_regimes(LimbModel.preset("I2A"), HUMAN), q).regimes is None
+
+
+def test_step_transition_matrices_are_F_of_each_step():
+    t = np.array([0.0, 0.01, 0.03, 0.1])
+    F = LimbModel.F_steps(t)
+    np.testing.assert_array_equal(F[0], np.eye(6))
+    for k in range(1, 4):
+        np.testing.assert_allclose(F[k], LimbModel.F(t[k] - t[k - 1]), rtol=0, atol=1e-17)

@@ -205,8 +205,9 @@ def layout_toml(cal: Calibration, source_doc: dict | None = None) -> str:
                 out.append(f"{k} = {_toml_value(srcs[k])}")
         if s.kind == "accelerometer" and ("columns" in srcs or cal.tilts.get(s.name)):
             out.append(f"tilt = {float(srcs.get('tilt', 0.0)) + cal.tilts.get(s.name, 0.0):.6g}")
-    out += ["[bounds]", f"lower = {_toml_value(list(m.lower))}", f"upper = {_toml_value(list(m.upper))}",
-            "[transition]", f"q = {_toml_value(list(m.q))}"]
+    out += ["[bounds]", f"lower = {_toml_value(list(m.lower))}", f"upper = {_toml_value(list(m.upper))}"]
+    # a regime model is written whole (its moment-matched q alone would lose it)
+    out += [m.regimes.as_toml()] if m.regimes is not None else ["[transition]", f"q = {_toml_value(list(m.q))}"]
     return "\n".join(out) + "\n"
 
 

@@ -34,6 +34,16 @@ TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper
                    "what rbpf and rbpf-smoother are for)")
 
 
+def _estimator_args(p, seed_help):
+    """The options every reconstructing command shares."""
+    p.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
+    p.add_argument("--method", default="c-erpf", help=METHOD_HELP)
+    p.add_argument("--particles", type=_positive_int, default=None,
+                   help="particle count (default 3000; rbpf and rbpf-smoother 1024)")
+    p.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+
+
 def _fmt(description):
     return dict(description=description, epilog=CONVENTIONS,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -87,12 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         "deviations, sample by sample."))
     e.add_argument("recording", help="recording CSV: time (s), then NAME_x, NAME_y (m/s^2) per "
                    "accelerometer and NAME (rad/s) per gyroscope")
-    e.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
-    e.add_argument("--method", default="c-erpf", help=METHOD_HELP)
-    e.add_argument("--particles", type=_positive_int, default=None,
-                   help="particle count (default 3000; rbpf and rbpf-smoother 1024)")
-    e.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
-    e.add_argument("--seed", type=int, default=0, help="random seed of the filter (default 0)")
+    _estimator_args(e, "random seed of the filter (default 0)")
     e.add_argument("--ess-threshold", type=float, default=0.5,
                    help="resample when ESS < this fraction of the particles (default 0.5)")
     e.add_argument("--resampling", default="systematic",
@@ -138,12 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
         "cores); the k-th recording uses seed SEED + k, and each result is identical to "
         "running `limbkin estimate` on it alone with that seed."))
     bt.add_argument("recordings", nargs="+", help="recording CSVs (same layout)")
-    bt.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
-    bt.add_argument("--method", default="c-erpf", help=METHOD_HELP)
-    bt.add_argument("--particles", type=_positive_int, default=None,
-                    help="default 3000; rbpf and rbpf-smoother 1024")
-    bt.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
-    bt.add_argument("--seed", type=int, default=0, help="seed of the first recording (default 0)")
+    _estimator_args(bt, "seed of the first recording (default 0)")
     bt.add_argument("--workers", type=_positive_int, help="parallel filters (default: all cores)")
     bt.add_argument("-o", "--outdir", required=True,
                     help="folder for the estimates (NAME.est.csv for each NAME.csv)")

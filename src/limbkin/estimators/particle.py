@@ -49,6 +49,7 @@ from .base import OnlineFilter
 from .random import CounterRNG
 from .init import initial_particles, weighted_moments
 from .results import Estimate
+from .switching import RegimeSampler
 
 LOG2PI = math.log(2.0 * math.pi)
 BACKENDS = ("numba", "numpy")
@@ -120,11 +121,8 @@ class ParticleFilter(OnlineFilter):
             self._dist = model.sensor_table()[2]
         self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and backend == "numba") else None
         # jump-Markov transition noise: each particle carries one regime per link
-        self._reg = model.regimes
+        self._reg = RegimeSampler(model) if model.regimes is not None else None
         self.R = None       # (2, N) int64 regimes (None without regimes)
-        if self._reg is not None:
-            self._qtab = [self._reg.q_table(i) for i in (0, 1)]
-            self._cumS = [np.cumsum(self._reg.switch_matrix(i), axis=1) for i in (0, 1)]
         # one compiled call per step where the whole step is in compiled code
         self._fused = (backend == "numba" and self.threads == 1 and resampling_scheme == "systematic"
                        and self._reg is None)
@@ -157,10 +155,7 @@ class ParticleFilter(OnlineFilter):
                                              self.constrained)
         self.X = np.asfortranarray(X)
         if self._reg is not None:   # regimes from the chains' stationary distributions
-            u = self.rng.random((2, self.N))
-            self.R = np.stack([np.minimum(np.searchsorted(np.cumsum(self._reg.stationary(i)), u[i],
-                                                          side="right"), len(self._qtab[i]) - 1)
-                               for i in (0, 1)]).astype(np.int64)
+            self.R = self._reg.initial(self.rng.random((2, self.N)))
         ess = 1.0 / float(np.sum(np.exp(2.0 * self.logw)))
         return self._finish(time, z, ess, ll, False)
 
@@ -239,13 +234,7 @@ class ParticleFilter(OnlineFilter):
     def _switch_regimes(self):
         """Advance every particle's regime chains (2 N uniforms); returns the per-particle
         variances qT (6, N) and log terms lq = -1/2 sum_k log qT[k] (N,)."""
-        u = self.rng.random((2, self.N))
-        qT = np.empty((6, self.N))
-        for i in (0, 1):
-            cum = self._cumS[i][self.R[i]]                     # (N, K) rows of the switch matrix
-            r = np.minimum(np.sum(u[i][:, None] >= cum, axis=1), cum.shape[1] - 1)
-            self.R[i] = r
-            qT[3 * i:3 * i + 3] = self._qtab[i][r].T
+        qT = np.ascontiguousarray(self._reg.switch(self.R, self.rng.random((2, self.N))).T)
         lq = -0.5 * np.sum(np.log(qT), axis=0)
         return qT, lq
 
@@ -326,8 +315,7 @@ class ParticleFilter(OnlineFilter):
             return None
         w = np.exp(self.logw - np.max(self.logw))
         w /= w.sum()
-        K = max(len(t) for t in self._qtab)
-        return np.stack([np.bincount(self.R[i], weights=w, minlength=K)[:K] for i in (0, 1)])
+        return self._reg.probabilities(self.R, w)
 
     def _n_missing(self, z):
         return int(np.count_nonzero(~np.isfinite(z)))

@@ -54,16 +54,20 @@ from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .base import OnlineFilter, filter
 from .init import N_KALMAN_INIT, initial_particles, weighted_moments
+from . import resampling
+from .particle import optimal_bandwidth
 from .random import CounterRNG
 from .results import Estimate, FilterResult
+from .switching import RegimeSampler
 
 LOG2PI = math.log(2.0 * math.pi)
 BACKENDS = ("numba", "numpy")
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _sandwich(A, Pp, T):
-    """In place: Pp <- A Pp A^T (6 x 6, filled symmetrically); T is scratch."""
+def _sandwich(A, Pp, T, K, Rk):
+    """In place: Pp <- A Pp A^T + K diag(Rk) K^T (6 x 6, filled symmetrically), each entry
+    accumulated in one sum; K (6, m) may have m = 0.  T is scratch."""
     for i in range(6):
         for j in range(6):
             acc = 0.0
@@ -75,6 +79,8 @@ def _sandwich(A, Pp, T):
             acc = 0.0
             for k in range(6):
                 acc += T[i, k] * A[j, k]
+            for r in range(K.shape[1]):
+                acc += K[i, r] * Rk[r] * K[j, r]
             Pp[i, j] = acc
             Pp[j, i] = acc
 
@@ -83,8 +89,9 @@ def _sandwich(A, Pp, T):
 def _predict_cov_kernel(P, F, qd):
     """In place, per particle: P <- F P F^T + diag(qd)."""
     T = np.empty((6, 6))
+    none, no_r = np.empty((6, 0)), np.empty(0)
     for p in range(P.shape[0]):
-        _sandwich(F, P[p], T)
+        _sandwich(F, P[p], T, none, no_r)
         for i in range(6):
             P[p, i, i] += qd[p, i]
 
@@ -102,6 +109,7 @@ def _update_kernel(P, H, y, Rk, dm, ll):
     K = np.empty((6, m))
     A = np.empty((6, 6))
     T = np.empty((6, 6))
+    vv = np.empty(m)
     half_log2pi = 0.5 * math.log(2.0 * math.pi)
     for p in range(n):
         Pp, Hp = P[p], H[p]
@@ -165,25 +173,8 @@ def _update_kernel(P, H, y, Rk, dm, ll):
                 for r in range(m):
                     acc += K[i, r] * Hp[r, j]
                 A[i, j] = (1.0 if i == j else 0.0) - acc
-        # (I - K H) P (I - K H)^T + K R K^T in one accumulation per entry (not _sandwich
-        # plus a second sum: the rounding, and so the published tables, depend on the order)
-        for i in range(6):
-            for j in range(6):
-                acc = 0.0
-                for k in range(6):
-                    acc += A[i, k] * Pp[k, j]
-                T[i, j] = acc
-        for i in range(6):
-            for j in range(i, 6):
-                acc = 0.0
-                for k in range(6):
-                    acc += T[i, k] * A[j, k]
-                for r in range(m):
-                    acc += K[i, r] * Rk[r] * K[j, r]
-                Pp[i, j] = acc
-                Pp[j, i] = acc
+        _sandwich(A, Pp, T, K, Rk)      # Joseph form: (I - K H) P (I - K H)^T + K R K^T
         q = 0.0   # v = C^-1 y
-        vv = np.empty(m)
         for r in range(m):
             v = y[p, r]
             for k in range(r):
@@ -191,16 +182,6 @@ def _update_kernel(P, H, y, Rk, dm, ll):
             vv[r] = v / C[r, r]
             q += vv[r] * vv[r]
         ll[p] = -0.5 * q - logdet - m * half_log2pi
-
-
-def _regime_tables(model: LimbModel):
-    """Per link: variance table (K, 3), cumulative switch matrix (K, K), stationary pi."""
-    reg = model.regimes
-    if reg is None:
-        q = np.asarray(model.q, float)
-        return [(q[None, 3 * i:3 * i + 3], np.ones((1, 1)), np.ones(1)) for i in (0, 1)]
-    return [(reg.q_table(i), np.cumsum(reg.switch_matrix(i), axis=1), reg.stationary(i))
-            for i in (0, 1)]
 
 
 MODE_GAP = 4.0   # separation, in within-particle standard deviations, that makes two modes
@@ -249,7 +230,7 @@ class RBPF(OnlineFilter):
         self.seed = seed
         self.ess_threshold = ess_threshold
         self.rng = CounterRNG(seed, "numpy")
-        self._tables = _regime_tables(model)
+        self._reg = RegimeSampler(model)
         self.history = history
         self.ancestors, self.regime_paths = [], []   # per step, when history is on
         self.m = self.P = self.logw = self.R = None
@@ -272,29 +253,19 @@ class RBPF(OnlineFilter):
             X, lw, _ = initial_particles(md, z, max(self.N, N_KALMAN_INIT), self.rng, None, True)
             _, cov = weighted_moments(X, lw)
             w = np.exp(lw - np.max(lw))
-            w /= w.sum()
-            idx = np.minimum(np.searchsorted(np.cumsum(w), (self.rng.random() + np.arange(self.N)) / self.N),
-                             len(w) - 1)
-            h = (4.0 / (self.N * 8.0)) ** 0.1
+            idx = resampling.systematic(w / w.sum(), self.rng, self.N)
+            h = optimal_bandwidth(self.N)
             self.m = X[idx].copy()
             self.P = np.tile(h * h * cov + 1e-12 * np.eye(6), (self.N, 1, 1))
-        u = self.rng.random((2, self.N))
-        self.R = np.stack([np.minimum(np.searchsorted(np.cumsum(pi), u[i], side="right"), len(pi) - 1)
-                           for i, (_, _, pi) in enumerate(self._tables)]).astype(np.int64)
+        self.R = self._reg.initial(self.rng.random((2, self.N)))
         self.logw = np.full(self.N, -math.log(self.N))
+        # without x0 the kernel mixture already holds z_0 (p(x_0 | z_0)): no update
         ll = self._update(z) if self.x0 is not None else 0.0
-        if self.x0 is None:
-            self.logw = np.full(self.N, -math.log(self.N))
         return self._finish(time, z, ll)
 
     def _advance(self, z, dt, time):
         md = self.model
-        u = self.rng.random((2, self.N))
-        qd = np.empty((self.N, 6))
-        for i, (qt, cum, _) in enumerate(self._tables):
-            r = np.minimum(np.sum(u[i][:, None] >= cum[self.R[i]], axis=1), len(qt) - 1)
-            self.R[i] = r
-            qd[:, 3 * i:3 * i + 3] = qt[r]
+        qd = self._reg.switch(self.R, self.rng.random((2, self.N)))
         F = md.F(dt)
         self.m = md.project(kin.wrap_state(self.m @ F.T))
         if self.backend == "numba":
@@ -357,15 +328,13 @@ class RBPF(OnlineFilter):
         cov = np.einsum("n,nij->ij", w, self.P) + (d * w[:, None]).T @ d
         cov = 0.5 * (cov + cov.T)
         ess = 1.0 / float(np.sum(w * w))
-        K = max(len(t[0]) for t in self._tables)
-        probs = np.stack([np.bincount(self.R[i], weights=w, minlength=K)[:K] for i in (0, 1)])
+        probs = self._reg.probabilities(self.R, w)
         minor = minor_mode_mass(self.m[:, 0], np.sqrt(np.maximum(self.P[:, 0, 0], 0.0)), w)
         resampled = ess < self.ess_threshold * self.N
         if self.history:
             self.regime_paths.append(self.R.copy())
         if resampled:
-            idx = np.minimum(np.searchsorted(np.cumsum(w), (self.rng.random() + np.arange(self.N)) / self.N),
-                             self.N - 1)
+            idx = resampling.systematic(w, self.rng)
             self.m, self.P, self.R = self.m[idx], self.P[idx], self.R[:, idx]
             self.logw = np.full(self.N, -math.log(self.N))
         if self.history:
@@ -423,7 +392,6 @@ class RBPFSmoother:
             picks.append((int(j), lin))
             if len(picks) == self.lineages:
                 break
-        tables = _regime_tables(md)
         if self.x0 is not None:
             m0, P0 = md.project(np.asarray(self.x0, float)), md.Q
         else:
@@ -432,7 +400,7 @@ class RBPFSmoother:
         T = len(time)
         for j, lin in picks:
             regs = np.stack([flt.regime_paths[t][:, lin[t]] for t in range(T)])
-            q = np.concatenate([tables[0][0][regs[:, 0]], tables[1][0][regs[:, 1]]], axis=1)
+            q = np.concatenate([flt._reg.q[0][regs[:, 0]], flt._reg.q[1][regs[:, 1]]], axis=1)
             X, P, _ = ieks(md, time, Z, fwd.mean, m0, P0, self.iterations, q=q)
             means.append(X)
             covs.append(P)

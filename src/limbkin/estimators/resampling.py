@@ -31,8 +31,9 @@ def stratified(w, rng):
     return _inverse_cdf((np.arange(n) + rng.random(n)) / n, w)
 
 
-def systematic(w, rng):
-    n = len(w)
+def systematic(w, rng, n=None):
+    """``n`` ancestors (default len(w)) from one uniform: points (k + u) / n."""
+    n = len(w) if n is None else int(n)
     return _inverse_cdf((np.arange(n) + rng.random()) / n, w)
 
 

@@ -106,22 +106,14 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     return ll
 
 
-def transition_matrices(model: LimbModel, time) -> np.ndarray:
-    """F (T, 6, 6) per step from the time stamps (F[0] is the identity)."""
-    time = np.asarray(time, float)
-    F = np.empty((len(time), 6, 6))
-    F[0] = np.eye(6)
-    for t in range(1, len(time)):
-        F[t] = model.F(time[t] - time[t - 1])
-    return F
-
-
-def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.0, q=None):
+def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.0, q=None,
+               F=None):
     """RTS smoother of ``model`` linearised about ``xbar`` (T, 6) (exact for linear h).
 
     Returns (means (T, 6), covariances (T, 6, 6), log p(Z) of the linearised model).
     ``damping`` > 0 adds the Levenberg-Marquardt pseudo-observations x_t = xbar_t of
     variance 1 / damping; components of xbar outside C add the bound penalty.
+    ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand.
     """
     time, Z = np.asarray(time, float), np.asarray(Z, float)
     T = len(time)
@@ -139,14 +131,15 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
         cv = 1.0 / (w_b + w_d) * np.ones_like(cv)
     ms, Ps, mf = np.empty((T, 6)), np.empty((T, 6, 6)), np.empty((T, 6))
     Qd = np.broadcast_to(model.Q_diag if q is None else q, (T, 6)).copy()
-    ll = _rts_pass(transition_matrices(model, time), Qd, Y, H, model.R_diag, C, cv,
+    F = model.F_steps(time) if F is None else F
+    ll = _rts_pass(F, Qd, Y, H, model.R_diag, C, cv,
                    np.asarray(m0, float), np.asarray(P0, float), ms, Ps, mf)
     return ms, Ps, float(ll)
 
 
-def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None) -> float:
+def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
     """The IEKS objective J (module docstring) of a trajectory X (T, 6)."""
-    F = transition_matrices(model, time)
+    F = model.F_steps(time) if F is None else F
     r = np.asarray(Z, float) - model.h(X)
     J = 0.5 * float(np.sum(np.where(np.isfinite(r), r, 0.0) ** 2 / model.R_diag))
     d = X[1:] - np.einsum("tij,tj->ti", F[1:], X[:-1])
@@ -165,14 +158,15 @@ def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
     ``q``: per-step transition variances (T, 6) (row t: step t-1 -> t), else the model's.
     """
     X = np.array(X_init, float)
-    J = map_cost(model, time, Z, X, m0, P0, q)
+    F = model.F_steps(time)
+    J = map_cost(model, time, Z, X, m0, P0, q, F)
     lam = damping
     for _ in range(iterations):
-        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q)
-        Jn = map_cost(model, time, Z, Xn, m0, P0, q)
+        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q, F)
+        Jn = map_cost(model, time, Z, Xn, m0, P0, q, F)
         if Jn < J:
             X, J, lam = Xn, Jn, lam / 3.0
         else:
             lam *= 5.0
-    _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q)
+    _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q, F)
     return X, P, J

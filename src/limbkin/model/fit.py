@@ -24,15 +24,13 @@ def transition_residuals(time, X) -> np.ndarray:
     time, X = np.asarray(time, float), np.asarray(X, float)
     if X.ndim != 2 or X.shape[1] != 6 or X.shape[0] != time.shape[0]:
         raise InputError(f"states must be (T, 6) with one row per time stamp, got {X.shape}")
-    dt = np.diff(time)
-    if np.any(~(dt > 0)):
+    if np.any(~(np.diff(time) > 0)):
         raise InputError("time stamps must increase strictly")
-    R = np.empty((len(dt), 6))
-    for link in (0, 3):
-        p, w, a = (X[:-1, link + k] for k in range(3))
-        R[:, link] = X[1:, link] - (p + dt * w + 0.5 * dt * dt * a)
-        R[:, link + 1] = X[1:, link + 1] - (w + dt * a)
-        R[:, link + 2] = X[1:, link + 2] - a
+    F = LimbModel.F_steps(time)[1:]
+    R = np.empty((len(F), 6))
+    for k in (0, 3):   # per link: a missing value of one link leaves the other's residuals
+        b = slice(k, k + 3)
+        R[:, b] = X[1:, b] - np.einsum("tij,tj->ti", F[:, b, b], X[:-1, b])
     R[:, list(ANGLE_INDICES)] = wrap_angle(R[:, list(ANGLE_INDICES)])
     return R
 
@@ -51,10 +49,10 @@ def fit_transition_q(recordings, floor: float = 1e-12) -> tuple[float, ...]:
 
 
 def with_q(model: LimbModel, q) -> LimbModel:
-    """``model`` with the transition variances ``q``."""
+    """``model`` with one transition covariance diag(``q``) (any regimes are dropped)."""
     from dataclasses import replace
 
-    return replace(model, q=tuple(float(v) for v in q))
+    return replace(model, q=tuple(float(v) for v in q), regimes=None)
 
 
 def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitted"):

@@ -207,6 +207,19 @@ class LimbModel:
         F[3:, 3:] = f
         return F
 
+    @staticmethod
+    def F_steps(time) -> np.ndarray:
+        """:meth:`F` for every step of a time base: (T, 6, 6), F[t] maps x_{t-1} to x_t
+        (F[0] is the identity)."""
+        dt = np.diff(np.asarray(time, float))
+        F = np.zeros((len(dt) + 1, 6, 6))
+        F[:, range(6), range(6)] = 1.0
+        for k in (0, 3):
+            F[1:, k, k + 1] = dt
+            F[1:, k, k + 2] = 0.5 * dt * dt
+            F[1:, k + 1, k + 2] = dt
+        return F
+
     def in_bounds(self, x) -> np.ndarray:
         """Indicator 1_[b, c](x) of eq. (9), for (N, 6) states."""
         x = np.atleast_2d(x)
