@@ -64,3 +64,33 @@ def test_no_rest_phase_is_an_input_error():
     Z = rec.Z + 3.0
     with pytest.raises(InputError, match="no rest phase"):
         calibrate_at_rest(m, rec.time, Z)
+
+
+def test_sd_calibration_fitted_on_one_recording_holds_on_another():
+    """Readings 9x noisier than the model says (sd 3x): the RBPF's raw bands are too narrow;
+    factors fitted by calibrate_sd on training seeds bring the +-1 sd coverage of a held-out
+    seed closer to the nominal 68 %, and the factors are above 1."""
+    from dataclasses import replace
+
+    from limbkin.calibration import calibrate_sd
+    from limbkin.estimators import estimate
+    from limbkin.metrics import errors
+    from limbkin.model import with_regimes
+    from limbkin.model.regimes import HUMAN, Regimes
+
+    model = with_regimes(LimbModel.preset("I2A"), Regimes(HUMAN.q, HUMAN.switch))
+    noisy = replace(model, sensors=tuple(replace(s, noise_var=9 * s.noise_var) for s in model.sensors))
+    recs = [simulate(noisy, 10.0, 50.0, seed=s, motion="reaching") for s in (31, 32, 33)]
+    fitted = calibrate_sd(model, [(r.time, r.Z, r.truth) for r in recs[:2]], ("rbpf",),
+                          x0_from_reference=True)
+    f = fitted.regimes.sd_scale_for("rbpf")
+    assert f is not None and np.all(f[[0, 3]] > 1.0)
+    held = recs[2]
+    kw = dict(n_particles=None, seed=5, x0=held.truth[0])
+    cal = estimate("rbpf", fitted, held.time, held.Z, **kw)
+    raw = estimate("rbpf", model, held.time, held.Z, **kw)
+    cover = [np.mean(np.abs(errors(r.mean, held.truth)[:, [0, 3]]) <= r.sd[:, [0, 3]], axis=0)
+             for r in (cal, raw)]
+    assert np.all(np.abs(cover[0] - 0.683) < np.abs(cover[1] - 0.683)), cover
+    with pytest.raises(InputError, match="no transition regimes"):
+        calibrate_sd(LimbModel.preset("I2A"), [(held.time, held.Z, held.truth)])

@@ -46,3 +46,35 @@ def test_non_finite_rows_are_counted_not_scored():
     est[3, 2] = np.nan
     s = evaluate(est, truth)
     assert s["n"] == 9 and s["n_invalid"] == 1 and s["score"]["alpha1"] == 0.0
+
+
+# ---- sd recalibration --------------------------------------------------------------------
+def test_fit_sd_scale_recovers_the_factor_of_gaussian_errors():
+    """Errors N(0, k^2) reported with sd 1: the factor tends to k.  Tolerance: 5 standard
+    errors of the 68 % quantile of |N(0, 1)| (sqrt(p (1 - p) / n) / (2 phi(1)), relative)."""
+    from limbkin.metrics import fit_sd_scale
+
+    rng = np.random.default_rng(5)
+    n = 20000
+    k = np.array([0.5, 1.0, 3.0])
+    s = fit_sd_scale(np.abs(rng.standard_normal((n, 3))) * k)
+    se = np.sqrt(0.683 * 0.317 / n) / (2 * np.exp(-0.5) / np.sqrt(2 * np.pi))
+    np.testing.assert_allclose(s, k, rtol=5 * se)
+
+
+def test_fit_sd_scale_balances_heavy_tails_and_counts_zero_sd_as_outside():
+    from limbkin.metrics import fit_sd_scale
+
+    rng = np.random.default_rng(6)
+    r = np.abs(rng.standard_t(3, 40000))            # heavier tails than a Gaussian
+    s = fit_sd_scale(r)[0]
+    c1, c2 = np.mean(r <= s), np.mean(r <= 2 * s)
+    # no factor gives both 0.683 and 0.954: the least-squares compromise lies between
+    assert c1 > 0.683 and c2 < 0.954
+    best = min((np.mean(r <= v) - 0.683) ** 2 + (np.mean(r <= 2 * v) - 0.954) ** 2
+               for v in np.linspace(0.5, 3.0, 501))
+    assert (c1 - 0.683) ** 2 + (c2 - 0.954) ** 2 <= best + 1e-12
+    with_inf = np.concatenate([r, np.full(4000, np.inf), np.full(10, np.nan)])
+    assert fit_sd_scale(with_inf)[0] > s             # zero-sd errors widen, NaN is ignored
+    with pytest.raises(ValueError, match="component 0"):
+        fit_sd_scale(np.full((5, 1), np.nan))

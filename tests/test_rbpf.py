@@ -12,7 +12,7 @@ import pytest
 
 from limbkin.errors import InputError
 from limbkin.estimators import RBPF, RBPFSmoother, estimate, filter, make_filter
-from limbkin.metrics import evaluate
+from limbkin.metrics import errors, evaluate
 from limbkin.model import LimbModel, Regimes, with_regimes
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
@@ -123,6 +123,7 @@ def test_rbpf_methods_beat_c_erpf_on_reaching_split():
     model = LimbModel.preset("I2A")
     human = with_regimes(model, HUMAN)
     scores = {k: [] for k in ("c-erpf", "rbpf", "rbpf-smoother")}
+    ratios = {k: [] for k in ("rbpf", "rbpf-smoother")}
     for seed in (11, 12, 13):
         rec = simulate(model, 20.0, 50.0, seed=seed, motion="reaching")
         for meth in scores:
@@ -130,11 +131,19 @@ def test_rbpf_methods_beat_c_erpf_on_reaching_split():
                            seed=seed, x0=rec.truth[0])
             e = evaluate(res.mean, rec.truth, res.sd)
             scores[meth].append([e["score"]["phi1"], e["score"]["phi2"]])
+            if meth in ratios:
+                ratios[meth].append(np.abs(errors(res.mean, rec.truth)[:, [0, 3]]) / res.sd[:, [0, 3]])
     base = np.array(scores["c-erpf"])
     for meth in ("rbpf", "rbpf-smoother"):
         s = np.array(scores[meth])
         spread = np.maximum(base.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
         assert np.all(s.mean(axis=0) + spread < base.mean(axis=0)), (meth, s.mean(0), base.mean(0))
+        # the sd factors (fitted on other seeds) bring the +-1 sd coverage of both angles
+        # closer to the nominal 68 % than the raw mixture sd (these runs: raw 0.25-0.35)
+        r = np.concatenate(ratios[meth])
+        f = HUMAN.sd_scale_for(meth)[[0, 3]]
+        cal, raw = np.mean(r <= 1, axis=0), np.mean(r * f <= 1, axis=0)
+        assert np.all(np.abs(cal - 0.683) < np.abs(raw - 0.683)), (meth, cal, raw)
 
 
 def test_minor_mode_mass_finds_two_separated_groups_only():
@@ -166,3 +175,20 @@ def test_rbpf_compiled_update_equals_numpy_reference(x0):
     np.testing.assert_allclose(b.loglik_increments, a.loglik_increments, rtol=1e-9, atol=1e-9)
     with pytest.raises(InputError, match="backend"):
         RBPF(m, 10, backend="cuda")
+
+
+@pytest.mark.parametrize("method", ["rbpf", "rbpf-smoother"])
+def test_calibrated_sd_scales_only_the_covariance(method):
+    """The regime model's sd factors s give cov = diag(s) P diag(s) of the raw mixture P;
+    means, weights and everything else unchanged; without factors nothing changes."""
+    m = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 2.0, 50.0, seed=2, motion="reaching")
+    kw = dict(n_particles=32, seed=1, x0=rec.truth[0])
+    cal = estimate(method, m, rec.time, rec.Z, **kw)
+    raw = estimate(method, m, rec.time, rec.Z, calibrated_sd=False, **kw)
+    s = HUMAN.sd_scale_for(method)
+    np.testing.assert_array_equal(cal.mean, raw.mean)
+    np.testing.assert_allclose(cal.cov, raw.cov * np.outer(s, s), rtol=1e-12)
+    np.testing.assert_allclose(cal.sd, raw.sd * s, rtol=1e-12)
+    plain = with_regimes(LimbModel.preset("I2A"), HUMAN.__class__(HUMAN.q, HUMAN.switch))
+    np.testing.assert_array_equal(estimate(method, plain, rec.time, rec.Z, **kw).cov, raw.cov)

@@ -171,3 +171,20 @@ def test_regimes_with_one_shared_q_change_nothing_but_the_stream():
     a, b = runs["plain"], runs["regimes"]
     se = np.sqrt(a.var(axis=0, ddof=1) / 8 + b.var(axis=0, ddof=1) / 8)
     assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 4 * se + 1e-12)
+
+
+def test_regimes_carry_sd_factors_through_toml_and_reject_bad_ones(tmp_path):
+    assert HUMAN.sd_scale_for("rbpf").shape == (6,) and HUMAN.sd_scale_for("c-erpf") is None
+    r = TWO.with_sd_scale("rbpf-smoother", [1, 2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(r.with_sd_scale("rbpf-smoother", [2] * 6).sd_scale_for("rbpf-smoother"), 2.0)
+    p = tmp_path / "s.toml"
+    p.write_text(LAYOUT + "[transition]\n" + r.as_toml() + "\n")
+    np.testing.assert_array_equal(model_from_toml(p).regimes.sd_scale_for("rbpf-smoother"), [1, 2, 3, 4, 5, 6])
+    assert model_from_toml(p).regimes.sd_scale_for("rbpf") is None
+    p.write_text(LAYOUT + "[transition]\n" + r.as_toml().replace("sd_scale_rbpf_smoother", "sd_scale_ekf") + "\n")
+    with pytest.raises(InputError, match="unknown key 'sd_scale_ekf'"):
+        model_from_toml(p)
+    with pytest.raises(InputError, match="6 positive factors"):
+        TWO.with_sd_scale("rbpf", [1, 2, 3])
+    with pytest.raises(InputError, match="unknown method"):
+        TWO.with_sd_scale("c-erpf", [1] * 6)

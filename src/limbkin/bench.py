@@ -4,7 +4,9 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
 
 1. N = 300, 3000, 30000 particles, one thread: particle-steps per second, real-time factor
    for one 50 Hz wearer, peak memory of the filter (``tracemalloc``: NumPy allocations), for
-   the compiled path and for the vectorised NumPy reference, with the speed-up ratio;
+   the compiled path and for the vectorised NumPy reference, with the speed-up ratio (the
+   median over alternating rounds of both, with the rounds' range; see
+   :func:`compare_backends`);
 2. how many 3000-particle wearers the whole machine follows in real time (all cores, one
    filter per wearer, :func:`limbkin.batch.run_batch`; the time includes starting the
    worker processes);
@@ -41,33 +43,66 @@ def _steps(flt, rec, n_steps, start=0):
     return time.perf_counter() - t0, per
 
 
-def measure_filter(model, rec, n, backend, budget_s, method="c-erpf"):
-    """Particle-steps/s, real-time factor and peak memory (MiB) of one filter.
+def _new_filter(model, rec, n, backend, method):
+    """A filter initialised on the first sample and warmed up (compiled code loaded)."""
+    flt = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
+    flt.step(rec.Z[0], rec.time[0])
+    _steps(flt, rec, 3, 1)
+    return flt
 
-    Memory: the peak of NumPy allocations from the filter's construction through its steps
+
+def peak_memory_mib(model, rec, n, backend, n_steps=50, method="c-erpf"):
+    """Peak of NumPy allocations (MiB) from a filter's construction through n_steps steps
     (its particle buffers included), without the recording and outside the compiled code's
-    few block-sized scratch arrays.
-    """
-    warm = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
-    warm.step(rec.Z[0], rec.time[0])
-    el, _ = _steps(warm, rec, 5, 1)  # compiled code loaded; how many steps fit the budget
-    n_steps = int(np.clip(budget_s / max(el / 5, 1e-9), 10, len(rec.time) - 20))
-    del warm
+    few block-sized scratch arrays (``tracemalloc``)."""
     tracemalloc.start()
     flt = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
     flt.step(rec.Z[0], rec.time[0])
-    _steps(flt, rec, min(n_steps, 50), 1)
+    _steps(flt, rec, n_steps, 1)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    del flt
-    # timing without tracemalloc's overhead
-    flt2 = make_filter(method, model, n_particles=n, seed=0, x0=rec.truth[0], backend=backend)
-    flt2.step(rec.Z[0], rec.time[0])
-    _steps(flt2, rec, 3, 1)
-    el, _ = _steps(flt2, rec, n_steps, 4)
+    return peak / 2**20
+
+
+def measure_filter(model, rec, n, backend, budget_s, method="c-erpf", memory=True):
+    """Particle-steps/s, real-time factor and (``memory``) peak memory (MiB) of one filter,
+    timed over about ``budget_s`` seconds of steps (at most the recording's length)."""
+    flt = _new_filter(model, rec, n, backend, method)
+    el, _ = _steps(flt, rec, 5, 4)
+    n_steps = int(np.clip(budget_s / max(el / 5, 1e-9), 10, len(rec.time) - 20))
+    flt = _new_filter(model, rec, n, backend, method)
+    el, _ = _steps(flt, rec, n_steps, 4)
     ps = n * n_steps / el
     return {"particles": n, "backend": backend, "steps": n_steps, "particle_steps_per_s": ps,
-            "realtime_factor": n_steps / el / RATE, "peak_MiB": peak / 2**20}
+            "realtime_factor": n_steps / el / RATE,
+            "peak_MiB": (peak_memory_mib(model, rec, n, backend, min(n_steps, 50), method)
+                         if memory else float("nan"))}
+
+
+def compare_backends(model, rec, n, budget_s, rounds=3, method="c-erpf"):
+    """The compiled path against the NumPy reference, measured in alternating rounds.
+
+    Each round times the compiled filter (budget_s / rounds seconds) and then the reference
+    (half that), so both see the same machine conditions (a shared machine's speed drifts by
+    tens of per cent over seconds); the speed-up is the median of the rounds' ratios, the
+    rates are the medians of the rounds' rates.  Returns (fast, ref, ratio, ratio range)."""
+    per = {"numba": [], "numpy": []}
+    ratios = []
+    for k in range(rounds):
+        f = measure_filter(model, rec, n, "numba", budget_s / rounds, method, memory=k == 0)
+        r = measure_filter(model, rec, n, "numpy", budget_s / rounds / 2, method, memory=k == 0)
+        per["numba"].append(f)
+        per["numpy"].append(r)
+        ratios.append(f["particle_steps_per_s"] / r["particle_steps_per_s"])
+
+    def median_row(rows):
+        out = dict(rows[0])
+        for key in ("particle_steps_per_s", "realtime_factor"):
+            out[key] = float(np.median([x[key] for x in rows]))
+        return out
+
+    return (median_row(per["numba"]), median_row(per["numpy"]), float(np.median(ratios)),
+            (min(ratios), max(ratios)))
 
 
 def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
@@ -98,13 +133,11 @@ def run(quick: bool = False, out=print):
     out(f"{'N':>7} {'path':<7} {'particle-steps/s':>17} {'x real time':>12} {'peak MiB':>9} {'speed-up':>9}")
     rows = []
     for n in sizes:
-        fast = measure_filter(model, rec, n, "numba", budget)
-        ref = measure_filter(model, rec, n, "numpy", budget / 2)
-        ratio = fast["particle_steps_per_s"] / ref["particle_steps_per_s"]
+        fast, ref, ratio, (lo, hi) = compare_backends(model, rec, n, budget, rounds=2 if quick else 3)
         for r in (fast, ref):
             out(f"{n:>7} {r['backend']:<7} {r['particle_steps_per_s']:>17,.0f} "
                 f"{r['realtime_factor']:>12.1f} {r['peak_MiB']:>9.2f} "
-                + (f"{ratio:>8.1f}x" if r is fast else f"{'1.0x':>9}"))
+                + (f"{ratio:>8.1f}x  (rounds {lo:.1f}-{hi:.1f}x)" if r is fast else f"{'1.0x':>9}"))
         rows.append((fast, ref, ratio))
     w, det = wearers_in_real_time(model, duration=6.0 if quick else 20.0)
     out(f"wearers at 3000 particles followed in real time on all {det['workers']} cores: "

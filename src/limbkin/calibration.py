@@ -14,6 +14,11 @@ reference is first shifted in time by the lag that best aligns the accelerometer
 magnitudes |z| with |h(x)| (:func:`limbkin.reference.time_offset`; magnitudes do not depend
 on the tilt).
 
+Of the reported uncertainty (:func:`calibrate_sd`): run an RBPF method on recordings with a
+reference and store, in the model's regimes, the factors on its sds that make the +-1 sd
+and +-2 sd bands hold the reference as often as a Gaussian's would
+(:func:`limbkin.metrics.fit_sd_scale`).
+
 Without a reference (:func:`calibrate_at_rest`): rest phases (windows where every
 accelerometer's magnitude stays within 0.3 m/s^2 of g with small spread) give each
 accelerometer's noise variance, and -- assuming the rest posture is the model's zero
@@ -219,3 +224,34 @@ def _toml_value(v):
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return f"{v:.8g}" if isinstance(v, float) else str(v)
+
+
+def calibrate_sd(model: LimbModel, recordings, methods=("rbpf", "rbpf-smoother"), seed: int = 0,
+                 x0_from_reference: bool = False, seeds=None) -> LimbModel:
+    """The model with its regimes carrying sd factors for ``methods``, fitted on
+    ``recordings`` ((time, Z, reference X) triples, reference NaN where unknown).
+
+    Each method runs with its raw (uncalibrated) sd; the standardised errors
+    |estimate - reference| / sd of all recordings, pooled, give the factor per state
+    component (:func:`limbkin.metrics.fit_sd_scale`).  ``x0_from_reference``: start each run
+    from the reference's first row (as the simulation study does).  Recording k runs with
+    seed ``seeds[k]`` if given, else ``seed + k``.
+    """
+    from .estimators import estimate
+    from .metrics import errors, fit_sd_scale
+
+    if model.regimes is None:
+        raise InputError("calibrate_sd: the model has no transition regimes (use --transition human "
+                         "or a layout with [transition.regimes])")
+    regimes = model.regimes
+    for meth in methods:
+        ratios = []
+        for k, (t, Z, X) in enumerate(recordings):
+            X = np.asarray(X, float)
+            res = estimate(meth, model, t, Z, seed=seed + k if seeds is None else seeds[k],
+                           calibrated_sd=False,
+                           x0=X[0] if x0_from_reference else None)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratios.append(np.abs(errors(res.mean, X)) / res.sd)
+        regimes = regimes.with_sd_scale(meth, fit_sd_scale(np.concatenate(ratios)))
+    return replace(model, regimes=regimes)

@@ -8,6 +8,10 @@
 
 Angle differences are wrapped to ]-pi, pi].  Samples where the estimate or the truth is
 not finite are left out and counted in ``n_invalid``.
+
+:func:`fit_sd_scale` turns standardised errors |error| / sd from training runs into the
+factor per component that makes the +-1 sd and +-2 sd bands hold the truth as often as a
+Gaussian's would (an empirical recalibration of the reported standard deviations).
 """
 from __future__ import annotations
 
@@ -47,6 +51,37 @@ def evaluate(mean, truth, sd=None) -> dict:
     out = {k: {c: float(v) for c, v in d.items()} for k, d in out.items()}
     out["n"] = int(ok.sum())
     out["n_invalid"] = int((~ok).sum())
+    return out
+
+
+GAUSSIAN_COVERAGE = (0.6826894921370859, 0.9544997361036416)   # P(|N(0,1)| <= 1), (<= 2)
+
+
+def fit_sd_scale(ratios, target=GAUSSIAN_COVERAGE) -> np.ndarray:
+    """Per component, the factor s on the reported sd that brings the coverage of the +-1 s sd
+    and +-2 s sd bands closest to ``target`` (least squares over both).
+
+    ``ratios`` (n, d): |error| / sd from training runs (NaN entries ignored; +inf, an error
+    with a zero sd, counts as outside every band).  The
+    empirical coverages c1(s) = mean(r <= s), c2(s) = mean(r <= 2 s) are step functions of s
+    that change only at s = r_i or s = r_i / 2, so the minimum of
+    (c1(s) - target1)^2 + (c2(s) - target2)^2 is searched exactly over those points.  If the
+    errors are Gaussian with sd k * reported sd, the answer tends to k.
+    """
+    r = np.asarray(ratios, float)
+    if r.ndim == 1:
+        r = r[:, None]
+    out = np.empty(r.shape[1])
+    for j in range(r.shape[1]):
+        x = np.sort(r[~np.isnan(r[:, j]), j])
+        cand = np.unique(np.concatenate([x, x / 2.0]))
+        cand = cand[np.isfinite(cand) & (cand > 0)]
+        if cand.size == 0:
+            raise ValueError(f"fit_sd_scale: component {j} has no finite positive ratio")
+        c1 = np.searchsorted(x, cand, side="right") / x.size
+        c2 = np.searchsorted(x, 2.0 * cand, side="right") / x.size
+        cost = (c1 - target[0]) ** 2 + (c2 - target[1]) ** 2
+        out[j] = cand[int(np.argmin(cost))]
     return out
 
 

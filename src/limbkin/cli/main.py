@@ -42,6 +42,9 @@ def _estimator_args(p, seed_help):
                    help="particle count (default 3000; rbpf and rbpf-smoother 1024)")
     p.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--raw-sd", action="store_true",
+                   help="rbpf, rbpf-smoother: report the mixture's own sd, without the motion "
+                        "model's sd calibration factors (see README, 'Honest bands')")
 
 
 def _fmt(description):
@@ -342,7 +345,7 @@ def run_estimate(recording, layout, method, particles, seed, out, init_from=None
 def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
                        a.transition, ess_threshold=a.ess_threshold, resampling_scheme=a.resampling,
-                       backend=a.backend)
+                       backend=a.backend, calibrated_sd=not a.raw_sd)
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -444,7 +447,7 @@ def cmd_batch(a):
 
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, a.method, n_particles=a.particles, seed=a.seed, workers=a.workers,
-                        progress=prog)
+                        progress=prog, calibrated_sd=not a.raw_sd)
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "

@@ -38,7 +38,7 @@ DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
-                    "threads"}
+                    "threads", "calibrated_sd"}
 
 
 def make_filter(method: str, model, *, n_particles: int | None = None, seed: int = 0, x0=None,
@@ -46,9 +46,11 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     """An online filter by name (see the table above).
 
     ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
-    ``kernel``, ``backend``, ``threads``.  They tune particle filters only; Kalman filters
-    have none of these parts and accept and ignore them, and the RBPF uses only
-    ``ess_threshold`` and ``backend``, so one call serves every method.  Unknown option names are an error
+    ``kernel``, ``backend``, ``threads``, ``calibrated_sd``.  They tune particle filters
+    only; Kalman filters have none of these parts and accept and ignore them, the RBPF uses
+    only ``ess_threshold``, ``backend`` and ``calibrated_sd`` (apply the regime model's sd
+    factors, default True) and the point-particle filters ignore ``calibrated_sd``, so one
+    call serves every method.  Unknown option names are an error
     for every method.  ``n_particles``: None for the method's default (see above).
     """
     unknown = set(particle_options) - PARTICLE_OPTIONS
@@ -61,11 +63,13 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     if key == "rbpf":
         return RBPF(model, n_particles, seed=seed, x0=x0,
                     ess_threshold=particle_options.get("ess_threshold", 0.5),
-                    backend=particle_options.get("backend", "numba"))
+                    backend=particle_options.get("backend", "numba"),
+                    calibrated_sd=bool(particle_options.get("calibrated_sd", True)))
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
         return CEKF(model, x0=x0, seed=seed)
+    particle_options.pop("calibrated_sd", None)
     ctor = {"erpf": ERPF, "c-erpf": CERPF, "bootstrap": Bootstrap}.get(key)
     if key in OFFLINE_METHODS:
         raise InputError(f"method '{method}' is offline (it needs the whole recording): use "
@@ -87,7 +91,8 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
         n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles
         return RBPFSmoother(model, n, seed=seed, x0=x0,
                             ess_threshold=particle_options.get("ess_threshold", 0.5),
-                            backend=particle_options.get("backend", "numba")
+                            backend=particle_options.get("backend", "numba"),
+                            calibrated_sd=bool(particle_options.get("calibrated_sd", True))
                             ).smooth(time, Z, progress)
     flt = make_filter(method, model, n_particles=n_particles, seed=seed, x0=x0, **particle_options)
     return filter(flt, time, Z, progress)

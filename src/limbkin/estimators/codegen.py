@@ -23,6 +23,7 @@ Entry points of a generated module (same arguments as the reference's, structure
     propagate_ekf_pq(..., qT, lq, ...), propagate_bootstrap_pq(...)   # per-particle q
         (jump-Markov regimes): qT (6, N) variances, lq (N,) = -1/2 sum_k log qT[k]
     normalise_moments(logw, XT, mean, cov)   # eqs. (15), (17) and the ESS
+    uniform_moments(XT, mean, cov)           # the same for weights 1/N
     fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc, key, pos,
                mean, cov, w, idx, D, info)   # a whole filter step in one call
 """
@@ -276,15 +277,34 @@ def fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc
     c = -math.log(n)
     for p in range(n):
         lwn[p] = c
-    normalise_moments(lwn, XrT, mean, cov)
+    uniform_moments(XrT, mean, cov)
     info[2] = 1.0
     return pos
 '''
 
 
+def _moment_sums(weight: str):
+    """Lines computing mean (eq. 15) and cov (eq. 17) of XT with the weight of particle p
+    given by the expression ``weight``: one vectorised pass for the mean, one per
+    covariance row."""
+    L = ["    " + ", ".join(f"x{k}" for k in range(6)) + " = " + ", ".join(f"XT[{k}]" for k in range(6)),
+         "    " + " = ".join(f"m{k}" for k in range(6)) + " = 0.0",
+         "    for p in range(n):",
+         f"        wp = {weight}"]
+    L += [f"        m{k} += wp * x{k}[p]" for k in range(6)]
+    L += [f"    mean[{k}] = m{k}" for k in range(6)]
+    for i in range(6):
+        L.append("    " + " = ".join(f"a{j}" for j in range(i + 1)) + " = 0.0")
+        L += ["    for p in range(n):", f"        g = {weight} * (x{i}[p] - m{i})"]
+        L += [f"        a{j} += g * (x{j}[p] - m{j})" for j in range(i + 1)]
+        for j in range(i + 1):
+            L.append(f"    cov[{i}, {j}] = cov[{j}, {i}] = a{j}")
+    return L
+
+
 def _moments_source() -> str:
-    """normalise_moments: log-weights normalised in place, ESS, and eqs. (15), (17) written
-    as one vectorised pass for the mean and one per covariance row."""
+    """normalise_moments (weighted) and uniform_moments (weights 1/N, after resampling: the
+    same arithmetic as normalise_moments on equal log-weights, without the exponentials)."""
     L = ['@njit(nogil=True, fastmath={"contract", "reassoc"})',
          "def normalise_moments(logw, XT, mean, cov):",
          '    """Normalise log-weights in place; mean (eq. 15) and cov (eq. 17) of XT (6, N).',
@@ -311,20 +331,16 @@ def _moments_source() -> str:
          "    for p in range(n):",
          "        logw[p] = sh[p] - lse_off",
          "        w[p] *= inv_s",
-         "        s2 += w[p] * w[p]",
-         "    " + ", ".join(f"x{k}" for k in range(6)) + " = " + ", ".join(f"XT[{k}]" for k in range(6)),
-         "    " + " = ".join(f"m{k}" for k in range(6)) + " = 0.0",
-         "    for p in range(n):",
-         "        wp = w[p]"]
-    L += [f"        m{k} += wp * x{k}[p]" for k in range(6)]
-    L += [f"    mean[{k}] = m{k}" for k in range(6)]
-    for i in range(6):
-        L.append("    " + " = ".join(f"a{j}" for j in range(i + 1)) + " = 0.0")
-        L += ["    for p in range(n):", f"        g = w[p] * (x{i}[p] - m{i})"]
-        L += [f"        a{j} += g * (x{j}[p] - m{j})" for j in range(i + 1)]
-        for j in range(i + 1):
-            L.append(f"    cov[{i}, {j}] = cov[{j}, {i}] = a{j}")
+         "        s2 += w[p] * w[p]"]
+    L += _moment_sums("w[p]")
     L.append("    return mx + lse_off, 1.0 / s2")
+    L += ["", "",
+          '@njit(nogil=True, fastmath={"contract", "reassoc"})',
+          "def uniform_moments(XT, mean, cov):",
+          '    """Mean and covariance of XT (6, N) with weights 1/N (as normalise_moments)."""',
+          "    n = XT.shape[1]",
+          "    u = 1.0 / n"]
+    L += _moment_sums("u")
     return "\n".join(L) + "\n"
 
 

@@ -162,7 +162,7 @@ class ParticleFilter(OnlineFilter):
     def _obs_terms(self, z):
         """(z with missing set to 0, R^-1 with missing set to 0, constant of the log weight);
         also sets ``self._nmiss``, the number of missing channels."""
-        if self._full_terms is not None and math.isfinite(float(z.sum())):   # the usual case
+        if self._full_terms is not None and all(map(math.isfinite, z.tolist())):   # the usual case
             self._nmiss = 0
             return z, *self._full_terms
         mask = np.isfinite(z)
@@ -218,7 +218,8 @@ class ParticleFilter(OnlineFilter):
         self.rng.pos = self._gen.fused_step(
             self.X.T, self.logw, Xn.T, lwn, Xr.T, b["eps"], zz, rinv, self._q, self._lo, self._hi,
             self._dist, sc, self._key64, self.rng.pos, mean, cov, b["w"], b["idx"], b["D"], info)
-        lse, ess, resampled = info[0], info[1], info[2] != 0.0
+        lse, ess, resampled = info.tolist()
+        resampled = resampled != 0.0
         m = self.model
         if lse == -np.inf:  # every weight vanished: the general path's handling
             Xn = np.asfortranarray(m.project(b["Xn"]) if self.constrained else b["Xn"].copy())
@@ -228,8 +229,8 @@ class ParticleFilter(OnlineFilter):
         old_X, old_lw = self.X, self.logw
         self.X, self.logw = (Xr if resampled else Xn), lwn
         b[new], b["lwn"] = old_X, old_lw
-        return Estimate(time, mean.copy(), cov.copy(), ess=float(ess), resampled=bool(resampled),
-                        loglik=float(lse), n_missing=self._nmiss, collapsed=False)
+        return Estimate(time, mean.copy(), cov.copy(), ess=ess, resampled=resampled,
+                        loglik=lse, n_missing=self._nmiss, collapsed=False)
 
     def _switch_regimes(self):
         """Advance every particle's regime chains (2 N uniforms); returns the per-particle
@@ -303,7 +304,7 @@ class ParticleFilter(OnlineFilter):
                 X = np.asfortranarray(self.X[idx])
             self.X = X
             self.logw = np.full(self.N, -math.log(self.N))
-            moments = self._moments()
+            moments = self._moments(uniform=True)
         mean, cov = moments
         return Estimate(time, mean, cov, ess=float(ess), resampled=bool(resampled),
                         loglik=float(ll), n_missing=self._n_missing(z),
@@ -320,10 +321,14 @@ class ParticleFilter(OnlineFilter):
     def _n_missing(self, z):
         return int(np.count_nonzero(~np.isfinite(z)))
 
-    def _moments(self):
+    def _moments(self, uniform=False):
+        """Weighted mean and covariance of the cloud (``uniform``: the weights are 1/N)."""
         if self.backend == "numpy":
             return weighted_moments(self.X, self.logw)
         mean, cov = np.empty(6), np.empty((6, 6))
+        if uniform:
+            self._gen.uniform_moments(self.X.T, mean, cov)
+            return mean, cov
         lw = self.logw.copy()
         self._gen.normalise_moments(lw, self.X.T, mean, cov)
         return mean, cov

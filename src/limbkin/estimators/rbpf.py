@@ -34,6 +34,13 @@ trajectory with that path's per-step variances, started from the RBPF's filtered
 the answer is the mixture of these smoothed trajectories (Laplace covariances) weighted by
 the final weights.
 
+**Calibrated sd**: the mixture's covariance is only as honest as the motion model; where
+the regime model carries sd factors for the method (:attr:`Regimes.sd_scale`, the built-in
+``HUMAN`` does), the reported covariance is diag(s) P diag(s) (``calibrated_sd=False``:
+the raw mixture).  The factors are fitted by :func:`limbkin.metrics.fit_sd_scale` on
+training runs so that the +-1 sd and +-2 sd bands hold the truth 68 % and 95 % of the time
+on average; the means, weights and ``minor_mode`` are unchanged.
+
 Backends: ``numba`` (default; the per-particle covariance prediction and EKF update
 written out in compiled loops) and ``numpy`` (batched ``numpy.linalg``, the reference):
 same draws, same results to round-off (tested).
@@ -211,13 +218,19 @@ def minor_mode_mass(values, sds, w, gap: float = MODE_GAP) -> float:
     return min(below, 1.0 - below)
 
 
+def _sd_scale(model: LimbModel, method: str):
+    """The sd factors (6,) the model's regimes carry for ``method`` (None without)."""
+    return None if model.regimes is None else model.regimes.sd_scale_for(method)
+
+
 class RBPF(OnlineFilter):
     """Regime-sampling particle filter with one (constrained) EKF per particle (module doc)."""
 
     method = "rbpf"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 ess_threshold: float = 0.5, history: bool = False, backend: str = "numba"):
+                 ess_threshold: float = 0.5, history: bool = False, backend: str = "numba",
+                 calibrated_sd: bool = True):
         super().__init__(model, x0)
         if backend not in BACKENDS:
             raise InputError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -231,6 +244,8 @@ class RBPF(OnlineFilter):
         self.ess_threshold = ess_threshold
         self.rng = CounterRNG(seed, "numpy")
         self._reg = RegimeSampler(model)
+        # the regime model's sd calibration for this method (None: the mixture's own sd)
+        self.sd_scale = _sd_scale(model, "rbpf") if calibrated_sd else None
         self.history = history
         self.ancestors, self.regime_paths = [], []   # per step, when history is on
         self.m = self.P = self.logw = self.R = None
@@ -327,6 +342,8 @@ class RBPF(OnlineFilter):
         d = self.m - mean
         cov = np.einsum("n,nij->ij", w, self.P) + (d * w[:, None]).T @ d
         cov = 0.5 * (cov + cov.T)
+        if self.sd_scale is not None:
+            cov = cov * np.outer(self.sd_scale, self.sd_scale)
         ess = 1.0 / float(np.sum(w * w))
         probs = self._reg.probabilities(self.R, w)
         minor = minor_mode_mass(self.m[:, 0], np.sqrt(np.maximum(self.P[:, 0, 0], 0.0)), w)
@@ -362,13 +379,14 @@ class RBPFSmoother:
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
                  lineages: int = 4, iterations: int = 8, ess_threshold: float = 0.5,
-                 backend: str = "numba"):
+                 backend: str = "numba", calibrated_sd: bool = True):
         if int(lineages) < 1:
             raise InputError(f"lineages: expected at least 1, got {lineages}")
         self.model, self.x0 = model, x0
         self.n_particles, self.seed = int(n_particles), seed
         self.lineages, self.iterations, self.ess_threshold = int(lineages), int(iterations), ess_threshold
         self.backend = backend
+        self.sd_scale = _sd_scale(model, "rbpf-smoother") if calibrated_sd else None
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
         from .smoothing import ieks
@@ -376,7 +394,8 @@ class RBPFSmoother:
         md = self.model
         time, Z = np.asarray(time, float), np.asarray(Z, float)
         flt = RBPF(md, self.n_particles, seed=self.seed, x0=self.x0,
-                   ess_threshold=self.ess_threshold, history=True, backend=self.backend)
+                   ess_threshold=self.ess_threshold, history=True, backend=self.backend,
+                   calibrated_sd=False)
         fwd = filter(flt, time, Z, progress)
         # final weights are those before the last step's resampling
         w_last = np.exp(flt.logw - np.max(flt.logw))
@@ -412,6 +431,8 @@ class RBPFSmoother:
         cov = np.einsum("l,ltij->tij", wts, covs) + np.einsum("l,lti,ltj->tij", wts, d, d)
         minor = np.array([minor_mode_mass(means[:, t, 0], np.sqrt(np.maximum(covs[:, t, 0, 0], 0.0)), wts)
                           for t in range(T)])
+        if self.sd_scale is not None:
+            cov = cov * np.outer(self.sd_scale, self.sd_scale)
         return FilterResult(method=self.method, time=time, mean=kin.wrap_state(mean), cov=cov,
                             ess=fwd.ess, resampled=fwd.resampled,
                             loglik_increments=fwd.loglik_increments, n_missing=fwd.n_missing,

@@ -13,7 +13,8 @@ on the first trial (Test03 Trial 1), with the reference's time offset searched w
 bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2.  Filters
 start from the default prior (no ground truth; the chain hangs at rest at the start).
 Rows ``rbpf+fitted`` and ``rbpf-smoother+fitted`` (beyond the paper) use jump-Markov
-transition regimes fitted to the first trial's reference, like the geometry.
+transition regimes fitted to the first trial's reference, like the geometry, and sd factors
+fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).
 """
 from __future__ import annotations
 
@@ -22,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration import apply_tilts, calibrate_with_reference
+from ..calibration import apply_tilts, calibrate_sd, calibrate_with_reference
 from ..errors import InputError
 from ..estimators import PARTICLE_METHODS, estimate
 from ..io.raw import RawFormat, SensorMapping, read_raw
 from ..io.resample import uniform_grid
 from ..metrics import evaluate
 from ..model import LimbModel, Sensor, fit_regimes, with_regimes
+from ..model.regimes import SD_SCALE_METHODS
 from ..model.kinematics import STATE_NAMES
 from ..reference import angles_from_quaternions, kinematics, quaternions_on_grid
 
@@ -97,7 +99,8 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
     """{config: {"calibration": report, method: [scores per trial]}}.
 
     ``METHOD+fitted`` runs METHOD with jump-Markov regimes (k = 3) fitted by
-    :func:`limbkin.model.fit_regimes` to the first trial's reference (the calibration trial).
+    :func:`limbkin.model.fit_regimes` to the first trial's reference (the calibration trial);
+    the RBPF methods' sd factors are fitted on that trial too (:func:`calibrate_sd`).
     ``particles`` applies to the point-particle filters; the RBPF methods use their default.
     """
     results = {}
@@ -109,6 +112,11 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
         shifted = np.column_stack([np.interp(grid - cal.offset_s, grid, truth[:, k], left=np.nan,
                                              right=np.nan) for k in range(6)])
         fitted = with_regimes(cmodel, fit_regimes([(grid, shifted)], 3, name="pendulum"))
+        sd_methods = tuple(m.partition("+")[0] for m in methods if m.endswith("+fitted")
+                           and m.partition("+")[0] in SD_SCALE_METHODS)
+        if sd_methods:   # the RBPF methods' sd factors, from the same calibration trial
+            fitted = calibrate_sd(fitted, [(grid, apply_tilts(Z, cmodel, cal.tilts), shifted)],
+                                  sd_methods, seed=seed)
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
             _, g, Zt, Xt = first if (test, trial) == TRIALS[0] else trial_data(folder, test, trial, cfg)

@@ -18,6 +18,8 @@ distribution of S^i.
 ``HUMAN`` is a 3-regime model (hold, slow, moving) fitted by :func:`limbkin.model.fit_regimes`
 to simulated protocol, reaching and sinusoidal motion (seeds 1000-1011, 50 s at 50 Hz; the
 evaluation seeds are 0-9); see the README for how it was measured and when to refit it.
+It carries sd factors for the RBPF methods (:attr:`Regimes.sd_scale`), fitted on seeds
+1000-1003 by :mod:`limbkin.experiments.sd_calibration`.
 """
 from __future__ import annotations
 
@@ -30,14 +32,27 @@ from ..errors import InputError
 LINKS = ("upper", "forearm")
 
 
+#: estimators whose reported sd a regime model may carry a calibration for
+SD_SCALE_METHODS = ("rbpf", "rbpf-smoother")
+
+
 @dataclass(frozen=True)
 class Regimes:
     """Per link (upper arm, forearm): variances ``q[i]`` (K_i x 3) and switching ``switch[i]``
-    (K_i x K_i, rows summing to 1)."""
+    (K_i x K_i, rows summing to 1).
+
+    ``sd_scale``: optional ((method, (6 factors)), ...) for methods of ``SD_SCALE_METHODS``:
+    the factors on the standard deviations that method reports with this motion model,
+    fitted by :func:`limbkin.metrics.fit_sd_scale` on training runs (the covariance is
+    scaled as diag(s) P diag(s), correlations kept).  A fitted Gaussian-mixture motion model
+    is an approximation of real movement, and the estimators' sds inherit its error; the
+    factors correct that on average over the motion they were fitted to.
+    """
 
     q: tuple
     switch: tuple
     name: str = "custom"
+    sd_scale: tuple = ()
 
     def __post_init__(self):
         q = tuple(tuple(tuple(float(v) for v in row) for row in link) for link in self.q)
@@ -58,9 +73,31 @@ class Regimes:
                 if any(not (0.0 <= v <= 1.0) for v in r) or abs(sum(r) - 1.0) > 1e-6:
                     raise InputError(f"regimes: switch_{link}: row {a}: expected probabilities "
                                      f"summing to 1, got {list(r)}")
+        sc = tuple((str(meth), tuple(float(v) for v in f)) for meth, f in self.sd_scale)
+        for meth, f in sc:
+            if meth not in SD_SCALE_METHODS:
+                raise InputError(f"regimes: sd_scale: unknown method {meth!r} (expected one of "
+                                 f"{', '.join(SD_SCALE_METHODS)})")
+            if len(f) != 6 or any(not (v > 0 and np.isfinite(v)) for v in f):
+                raise InputError(f"regimes: sd_scale_{meth.replace('-', '_')}: expected 6 positive factors")
+        object.__setattr__(self, "sd_scale", sc)
         # rows as given to 1e-6 (printed tables); used exactly normalised
         s = tuple(tuple(tuple(v / sum(r) for v in r) for r in link) for link in s)
         object.__setattr__(self, "switch", s)
+
+    def with_sd_scale(self, method: str, factors) -> "Regimes":
+        """A copy carrying ``factors`` (6,) as ``method``'s sd calibration (replacing any)."""
+        from dataclasses import replace
+
+        keep = tuple((m, f) for m, f in self.sd_scale if m != method)
+        return replace(self, sd_scale=keep + ((method, tuple(float(v) for v in factors)),))
+
+    def sd_scale_for(self, method: str):
+        """The sd factors (6,) calibrated for ``method``, or None."""
+        for meth, f in self.sd_scale:
+            if meth == method:
+                return np.array(f, float)
+        return None
 
     @property
     def sizes(self) -> tuple[int, int]:
@@ -89,7 +126,9 @@ class Regimes:
             return "[" + ", ".join("[" + ", ".join(f"{v:.8g}" for v in r) + "]" for r in m) + "]"
         return "\n".join(["[transition.regimes]"] +
                          [f"q_{link} = {mat(self.q[i])}" for i, link in enumerate(LINKS)] +
-                         [f"switch_{link} = {mat(self.switch[i])}" for i, link in enumerate(LINKS)])
+                         [f"switch_{link} = {mat(self.switch[i])}" for i, link in enumerate(LINKS)] +
+                         [f"sd_scale_{meth.replace('-', '_')} = [" + ", ".join(f"{v:.6g}" for v in f) + "]"
+                          for meth, f in self.sd_scale])
 
 
 #: Fitted by limbkin.model.fit_regimes(k=3) on simulated protocol, reaching and sinusoidal
@@ -108,7 +147,11 @@ HUMAN = Regimes(
             ((0.92113527, 0.077672218, 0.001192511),
              (0.037869753, 0.92570725, 0.036422999),
              (0.0033012985, 0.13527988, 0.86141882))),
-    name="human")
+    name="human",
+    # sd factors (phi1, omega1, alpha1, phi2, omega2, alpha2): fitted by
+    # limbkin.experiments.sd_calibration.fit_human_sd_scale (training seeds 1000-1003)
+    sd_scale=(("rbpf", (1.87242, 1.75634, 1.64531, 1.84472, 1.65194, 1.5231)),
+              ("rbpf-smoother", (2.33013, 2.40488, 1.96797, 2.4797, 2.27714, 1.8005))))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
 BUILTIN = {"human": HUMAN}
@@ -116,15 +159,17 @@ BUILTIN = {"human": HUMAN}
 
 def from_dict(d: dict, where: str) -> Regimes:
     keys = {f"{p}_{link}" for p in ("q", "switch") for link in LINKS}
-    extra = set(d) - keys
+    optional = {f"sd_scale_{meth.replace('-', '_')}": meth for meth in SD_SCALE_METHODS}
+    extra = set(d) - keys - set(optional)
     if extra:
-        raise InputError(f"{where}: unknown key '{sorted(extra)[0]}' (expected {', '.join(sorted(keys))})")
+        raise InputError(f"{where}: unknown key '{sorted(extra)[0]}' (expected "
+                         f"{', '.join(sorted(keys | set(optional)))})")
     missing = keys - set(d)
     if missing:
         raise InputError(f"{where}: missing key '{sorted(missing)[0]}'")
     try:
         return Regimes(q=(d["q_upper"], d["q_forearm"]), switch=(d["switch_upper"], d["switch_forearm"]),
-                       name=where)
+                       name=where, sd_scale=tuple((meth, d[k]) for k, meth in optional.items() if k in d))
     except (TypeError, ValueError) as e:
         raise InputError(f"{where}: expected arrays of numbers ({e})") from None
     except InputError as e:
