@@ -133,6 +133,10 @@ def test_rbpf_with_the_human_transition_and_regime_columns(tmp_path):
                  "-o", str(est)]) == 0
     header = est.read_text().splitlines()[0].split(",")
     assert "minor_mode" in header and "p_regime2_forearm" in header
+    assert main(["estimate", str(rec), "--method", "map-smoother", "--transition", "human",
+                 "--particles", "32", "-o", str(est)]) == 0
+    header = est.read_text().splitlines()[0].split(",")
+    assert "minor_mode" in header and "phi1_sd" in header
     p = run("estimate", rec, "--method", "rbpf-smoother", "--transition", "walking", "-o", est)
     assert p.returncode == 2 and "invalid choice" in p.stderr
 

@@ -181,6 +181,10 @@ def test_regimes_carry_sd_factors_through_toml_and_reject_bad_ones(tmp_path):
     p.write_text(LAYOUT + "[transition]\n" + r.as_toml() + "\n")
     np.testing.assert_array_equal(model_from_toml(p).regimes.sd_scale_for("rbpf-smoother"), [1, 2, 3, 4, 5, 6])
     assert model_from_toml(p).regimes.sd_scale_for("rbpf") is None
+    r2 = r.with_sd_scale("map-smoother", [3] * 6)
+    p.write_text(LAYOUT + "[transition]\n" + r2.as_toml() + "\n")
+    assert "sd_scale_map_smoother = [3, 3, 3, 3, 3, 3]" in r2.as_toml()
+    np.testing.assert_array_equal(model_from_toml(p).regimes.sd_scale_for("map-smoother"), 3.0)
     p.write_text(LAYOUT + "[transition]\n" + r.as_toml().replace("sd_scale_rbpf_smoother", "sd_scale_ekf") + "\n")
     with pytest.raises(InputError, match="unknown key 'sd_scale_ekf'"):
         model_from_toml(p)

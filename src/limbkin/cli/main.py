@@ -25,13 +25,14 @@ conventions:
 
 METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; default c-erpf: the "
                "paper's constrained extended regularised particle filter; rbpf: Rao-Blackwellised "
-               "PF over transition regimes, use with --transition human) | rbpf-smoother (offline, "
-               "over the whole recording; best on I2A arm motion)")
+               "PF over transition regimes, use with --transition human) | rbpf-smoother | "
+               "map-smoother (offline, over the whole recording, with --transition human; "
+               "map-smoother: best on I2A arm motion)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
 TRANSITIONS = ("layout", "human")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
                    "or 'human' (hold / slow / moving regimes fitted to simulated arm motion; "
-                   "what rbpf and rbpf-smoother are for)")
+                   "what rbpf, rbpf-smoother and map-smoother are for)")
 
 
 def _estimator_args(p, seed_help):
@@ -39,11 +40,11 @@ def _estimator_args(p, seed_help):
     p.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
     p.add_argument("--method", default="c-erpf", help=METHOD_HELP)
     p.add_argument("--particles", type=_positive_int, default=None,
-                   help="particle count (default 3000; rbpf and rbpf-smoother 1024)")
+                   help="particle count (default 3000; rbpf, rbpf-smoother, map-smoother 1024)")
     p.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     p.add_argument("--seed", type=int, default=0, help=seed_help)
     p.add_argument("--raw-sd", action="store_true",
-                   help="rbpf, rbpf-smoother: report the mixture's own sd, without the motion "
+                   help="rbpf, rbpf-smoother, map-smoother: report the mixture's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
 
 
@@ -131,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "sinusoidal arm motion (harder for the I2A upper-arm/elbow split)")
     r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD or METHOD+human (with "
                    "the human-motion transition); default: ekf, c-ekf, erpf, c-erpf, "
-                   "rbpf+human, rbpf-smoother+human")
+                   "rbpf+human, rbpf-smoother+human, map-smoother+human")
     r.add_argument("--json", help="also write the full results to this JSON file")
 
     pl = sub.add_parser("plot", help="plot an estimate with ±σ bands", **_fmt(

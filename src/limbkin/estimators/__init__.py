@@ -16,11 +16,15 @@ rbpf       Rao-Blackwellised PF: particles sample the transition regimes,  beyon
            human``; without regimes it is a C-EKF)
 rbpf-      *offline*: RBPF forward pass, then the iterated extended Kalman  beyond
 smoother   smoother along the heaviest lineages' regime paths
+map-       *offline*: the RBPF smoother, then the MAP trajectory under the   beyond
+smoother   movement Q searched from several upper-arm/elbow splits; the
+           distinct minima weighted by their evidence (best on I2A)
 ========== ============================================================== =============
 
 ``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
 filters through :func:`filter`, the offline ``rbpf-smoother`` through
-:class:`~limbkin.estimators.rbpf.RBPFSmoother`.  Default particle counts: 3000 for the
+:class:`~limbkin.estimators.rbpf.RBPFSmoother` and ``map-smoother`` through
+:class:`~limbkin.estimators.mapsmoother.MAPSmoother`.  Default particle counts: 3000 for the
 particle filters (the paper's), 1024 for the RBPF (each of its particles is a whole EKF).
 """
 from __future__ import annotations
@@ -31,10 +35,11 @@ from .kalman import CEKF, EKF
 from .particle import Bootstrap, CERPF, ERPF, ParticleFilter
 from .results import Estimate, FilterResult
 from .rbpf import RBPF, RBPFSmoother
+from .mapsmoother import MAPSmoother
 
 ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf")
-OFFLINE_METHODS = ("rbpf-smoother",)
-DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024}
+OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
+DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
@@ -89,7 +94,8 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
             raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
                              f"{', '.join(sorted(PARTICLE_OPTIONS))}")
         n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles
-        return RBPFSmoother(model, n, seed=seed, x0=x0,
+        cls = RBPFSmoother if key == "rbpf-smoother" else MAPSmoother
+        return cls(model, n, seed=seed, x0=x0,
                             ess_threshold=particle_options.get("ess_threshold", 0.5),
                             backend=particle_options.get("backend", "numba"),
                             calibrated_sd=bool(particle_options.get("calibrated_sd", True))
@@ -98,5 +104,6 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     return filter(flt, time, Z, progress)
 
 
-__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "estimate", "RBPF", "RBPFSmoother", "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
+__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "estimate", "RBPF", "RBPFSmoother", "MAPSmoother",
+           "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

@@ -170,3 +170,27 @@ def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
             lam *= 5.0
     _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q, F)
     return X, P, J
+
+
+def neutral_split_start(model: LimbModel, X, phi1: float):
+    """A start for the IEKS that keeps X's forearm (absolute angle phi1 + phi2, its rate and
+    acceleration) and puts the upper arm still at ``phi1``: phi1 = const, omega1 = alpha1 = 0,
+    phi2 = (phi1 + phi2 of X) - phi1 (clipped into the elbow's bounds; phi1 then takes the
+    rest, so the forearm's absolute angle is kept exactly), omega2, alpha2 the forearm's
+    absolute rates.
+
+    Why: under I2A the forearm's own motion is well observed, its split into upper arm and
+    elbow is not, and the MAP cost has a local minimum per split.  A start that keeps the
+    observed part and guesses the split lets the Gauss-Newton iterations reach a basin the
+    filter's own means never visit (README, "Upper-arm/elbow split").
+    """
+    X = np.asarray(X, float)
+    psi = X[:, 0] + X[:, 3]
+    lo, hi = model.lower_bound, model.upper_bound
+    out = np.zeros_like(X)
+    out[:, 3] = np.clip(psi - phi1, lo[3], hi[3])
+    out[:, 0] = np.clip(psi - out[:, 3], lo[0], hi[0])
+    out[:, 4] = X[:, 1] + X[:, 4]
+    out[:, 5] = X[:, 2] + X[:, 5]
+    return out
+

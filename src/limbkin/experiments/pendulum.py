@@ -12,7 +12,7 @@ on the first trial (Test03 Trial 1), with the reference's time offset searched w
 +-0.3 s; every trial then gets its own offset with that geometry.  Bounds suit a joint
 bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2.  Filters
 start from the default prior (no ground truth; the chain hangs at rest at the start).
-Rows ``rbpf+fitted`` and ``rbpf-smoother+fitted`` (beyond the paper) use jump-Markov
+Rows ``rbpf+fitted``, ``rbpf-smoother+fitted`` and ``map-smoother+fitted`` (beyond the paper) use jump-Markov
 transition regimes fitted to the first trial's reference, like the geometry, and sd factors
 fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).
 """
@@ -91,7 +91,7 @@ def trial_data(folder, test, trial, config):
 
 
 PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
-NEW_METHODS = ("rbpf+fitted", "rbpf-smoother+fitted")
+NEW_METHODS = ("rbpf+fitted", "rbpf-smoother+fitted", "map-smoother+fitted")
 
 
 def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("DA", "IAG", "IA"),

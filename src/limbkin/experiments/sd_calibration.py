@@ -7,8 +7,13 @@ than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf`` and ``rbpf-smoother``
 regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
 *training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9), and fits
-the factors with :func:`limbkin.calibration.calibrate_sd`.  It takes a few minutes; the
-result is stored in :data:`limbkin.model.regimes.HUMAN`.
+the factors with :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` is fitted on
+the reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): its raw bands are close to
+nominal there (+-1 sd 0.57-0.62, +-2 sd 0.83-0.92 on the evaluation seeds) and three times
+too narrow on the paper's stop-and-go protocol (0.34 / 0.56), so one factor over all three
+motions would widen the arm-like motions' bands past 80 % to pay for the protocol's; the
+README reports the protocol's coverage as it is.  It takes a few minutes; the result is
+stored in :data:`limbkin.model.regimes.HUMAN`.
 """
 from __future__ import annotations
 
@@ -18,19 +23,23 @@ from ..model.regimes import SD_SCALE_METHODS, Regimes
 from ..simulate import MOTION_KINDS, simulate
 
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
+#: the training motions of a method, where not all of MOTION_KINDS (module doc)
+METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal")}
 
 
 def fit_human_sd_scale(regimes: Regimes, seeds=TRAINING_SEEDS, motions=MOTION_KINDS,
                        layout: str = "I2A", duration: float = 50.0, rate: float = 50.0) -> Regimes:
-    """``regimes`` with sd factors for ``rbpf`` and ``rbpf-smoother`` fitted on simulated
-    training motion (module doc); each run's filter seed is its recording's seed."""
+    """``regimes`` with sd factors for every method of ``SD_SCALE_METHODS`` fitted on
+    simulated training motion (module doc: ``motions``, or the method's own of
+    ``METHOD_MOTIONS``); each run's filter seed is its recording's seed."""
     sensors = LimbModel.preset(layout)
-    recs, run_seeds = [], []
-    for motion in motions:
-        for s in seeds:
-            r = simulate(sensors, duration, rate, seed=s, motion=motion)
-            recs.append((r.time, r.Z, r.truth))
-            run_seeds.append(s)
     model = with_regimes(sensors, regimes)
-    fitted = calibrate_sd(model, recs, SD_SCALE_METHODS, x0_from_reference=True, seeds=run_seeds)
-    return fitted.regimes
+    for method in SD_SCALE_METHODS:
+        recs, run_seeds = [], []
+        for motion in METHOD_MOTIONS.get(method, motions):
+            for s in seeds:
+                r = simulate(sensors, duration, rate, seed=s, motion=motion)
+                recs.append((r.time, r.Z, r.truth))
+                run_seeds.append(s)
+        model = calibrate_sd(model, recs, (method,), x0_from_reference=True, seeds=run_seeds)
+    return model.regimes

@@ -1,0 +1,115 @@
+"""The multi-start MAP smoother (``map-smoother``).
+
+Exact answer where one exists: on the linear-Gaussian gyroscope model the MAP cost has a
+single minimum, every start reaches it, and the answer is the RTS smoother (independent
+textbook implementation).  On I2A the test is statistical: fixed seeds of simulated
+sinusoidal arm motion, where the filters lock onto a wrong upper-arm/elbow split, and the
+margin over C-ERPF and the RBPF smoother must exceed the seed-to-seed spread.
+"""
+import numpy as np
+import pytest
+
+from limbkin.estimators import MAPSmoother, estimate
+from limbkin.estimators.mapsmoother import combine_minima
+from limbkin.estimators.smoothing import neutral_split_start
+from limbkin.metrics import errors, evaluate
+from limbkin.model import LimbModel, with_regimes
+from limbkin.model.regimes import HUMAN
+from limbkin.simulate import simulate
+
+from test_linear_gaussian import X0, gyro_model, simulate_linear
+from test_smoothing import loose_box, textbook_rts
+
+
+def test_map_smoother_on_a_linear_model_is_the_rts_smoother():
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 2)
+    res = MAPSmoother(m, 8, seed=0, x0=X0).smooth(t, Z)
+    ms, Ps = textbook_rts(m, Z)
+    np.testing.assert_allclose(res.mean, ms, atol=1e-6)
+    np.testing.assert_allclose(res.cov, Ps, rtol=1e-5, atol=1e-10)
+    assert np.all(res.minor_mode == 0.0)        # one minimum: the starts were merged
+
+
+def test_neutral_split_start_keeps_the_forearm_and_holds_the_upper_arm():
+    m = LimbModel.preset("I2A")
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(0.0, 1.0, 50), rng.normal(size=50), rng.normal(size=50),
+                         rng.uniform(0.5, 2.0, 50), rng.normal(size=50), rng.normal(size=50)])
+    S = neutral_split_start(m, X, 0.4)
+    np.testing.assert_allclose(S[:, 0] + S[:, 3], X[:, 0] + X[:, 3], atol=1e-12)
+    np.testing.assert_allclose(S[:, 4], X[:, 1] + X[:, 4])
+    np.testing.assert_allclose(S[:, 5], X[:, 2] + X[:, 5])
+    assert np.all(S[:, [1, 2]] == 0.0)
+    inside = (X[:, 0] + X[:, 3] - 0.4 >= m.lower[3])
+    np.testing.assert_allclose(S[inside, 0], 0.4)
+    assert np.all(m.in_bounds(S) | ~inside)
+    # a forearm angle below the elbow's range: the elbow sits at its bound, phi1 takes the rest
+    low = neutral_split_start(m, np.array([[0.1, 0, 0, 0.0, 0, 0]]), 0.4)
+    np.testing.assert_allclose(low[0, [0, 3]], [0.1, 0.0])
+
+
+def test_combine_minima_merges_repeats_and_weights_by_posterior_density():
+    T = 20
+    P = np.tile(np.eye(6) * 1e-4, (T, 1, 1))
+    a = np.zeros((T, 6))
+    b = a.copy()
+    b[:, 0] = 0.5                                            # another split
+    a2 = a + 0.001                                           # the first minimum again
+    w, means, covs = combine_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], merge_tol=0.02)
+    assert len(w) == 2
+    np.testing.assert_allclose(w, [1.0 / (1.0 + np.exp(-2.0)), np.exp(-2.0) / (1.0 + np.exp(-2.0))])
+    assert covs.shape == (2, T, 6, 6)
+    np.testing.assert_array_equal(means[0], a)              # the better of the repeats kept
+    np.testing.assert_array_equal(means[1], b)
+
+
+def test_map_smoother_is_deterministic_and_handles_missing_samples():
+    m = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 3.0, 50.0, seed=1, motion="sinusoidal")
+    Z = rec.Z.copy()
+    Z[10] = np.nan
+    Z[20, 0] = np.nan
+    a = estimate("map-smoother", m, rec.time, Z, n_particles=64, seed=3)
+    b = estimate("map-smoother", m, rec.time, Z, n_particles=64, seed=3)
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.cov, b.cov)
+    assert a.n_missing[10] == m.n_obs and a.n_missing[20] == 1
+    assert np.all(np.isfinite(a.mean)) and np.all(np.isfinite(a.cov))
+    assert a.minor_mode.shape == (len(rec.time),) and np.all((a.minor_mode >= 0) & (a.minor_mode <= 0.5))
+
+
+@pytest.mark.slow
+def test_map_smoother_resolves_the_sinusoidal_split():
+    """I2A on sinusoidal motion, fixed seeds (50 s each): the RBPF smoother and C-ERPF lock
+    onto a wrong upper-arm/elbow split (C-ERPF's phi1 score 0.10-0.74 over these seeds, so
+    its spread is large); the map-smoother beats both on both angles by more than the
+    seed-to-seed spread, keeps the rates at or below 0.05, and its calibrated +-1 sd /
+    +-2 sd bands (factors fitted on other seeds) hold the angles 60-80 % / 88-99 % of the
+    time pooled over the runs (the issue's 90-98 % for +-2 sd, widened for the error of
+    five correlated 50 s runs)."""
+    model = LimbModel.preset("I2A")
+    human = with_regimes(model, HUMAN)
+    scores = {k: [] for k in ("c-erpf", "rbpf-smoother", "map-smoother")}
+    rates, ratios = [], []
+    for seed in (21, 22, 23, 24, 25):
+        rec = simulate(model, 50.0, 50.0, seed=seed, motion="sinusoidal")
+        for meth in scores:
+            res = estimate(meth, model if meth == "c-erpf" else human, rec.time, rec.Z,
+                           seed=seed, x0=rec.truth[0])
+            e = evaluate(res.mean, rec.truth, res.sd)
+            scores[meth].append([e["score"]["phi1"], e["score"]["phi2"]])
+            if meth == "map-smoother":
+                rates.append([e["score"][k] for k in ("omega1", "alpha1", "omega2", "alpha2")])
+                ratios.append(np.abs(errors(res.mean, rec.truth)[:, [0, 3]]) / res.sd[:, [0, 3]])
+    s = np.array(scores["map-smoother"])
+    for base in ("c-erpf", "rbpf-smoother"):
+        b = np.array(scores[base])
+        spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
+        assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (base, s.mean(0), b.mean(0))
+    assert np.all(s.mean(axis=0) <= 0.10), s
+    assert np.all(np.array(rates).mean(axis=0) <= 0.05), rates
+    r = np.concatenate(ratios)
+    c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
+    assert np.all((c1 >= 0.60) & (c1 <= 0.80)), c1
+    assert np.all((c2 >= 0.88) & (c2 <= 0.99)), c2
