@@ -128,8 +128,11 @@ def run(quick: bool = False, out=print):
     rec = simulate(model, 60.0, RATE, seed=1)
     sizes = (300, 3000) if quick else (300, 3000, 30000)
     budget = 0.5 if quick else 4.0
+    from numba.core import config as numba_config
+
+    target = numba_config.CPU_NAME or "host"
     out(f"limbkin bench: C-ERPF, I2A, one thread{' (quick)' if quick else ''}; "
-        f"machine: {os.cpu_count()} cores")
+        f"machine: {os.cpu_count()} cores; kernels compiled for: {target}")
     out(f"{'N':>7} {'path':<7} {'particle-steps/s':>17} {'x real time':>12} {'peak MiB':>9} {'speed-up':>9}")
     rows = []
     for n in sizes:

@@ -18,7 +18,8 @@ the upper arm held still it reaches the truth's basin, and the lower J tells whi
    within a few per cent of the ML Q of the training motion) -- from K + 1 starts: the RBPF
    smoother's mean, and the "neutral splits" of
    :func:`~limbkin.estimators.smoothing.neutral_split_start` (its forearm kept, the upper
-   arm held still at phi1 = c for each c of ``split_starts``);
+   arm held still at phi1 = c for each c of ``split_starts``), and the means of the online
+   filters named in ``filter_starts`` (none by default; see :data:`FILTER_STARTS`);
 3. keeps the distinct minima (two trajectories whose phi1 differ by less than ``merge_tol``
    rad on average are one minimum) and weights them by the posterior density at each,
    exp(-J): a minimum 10 units of J above the best carries e^-10 of its mass.  Not by the
@@ -49,8 +50,11 @@ from .smoothing import ieks, neutral_split_start
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
-#: online filters whose means are starts too (run on the same model and seed)
-FILTER_STARTS = ("c-erpf",)
+#: online filters whose means are starts too (run on the same model and seed); none by
+#: default: a C-ERPF start never won in 15 simulated runs checked, and on the pendulum its
+#: effect (IAG phi1 0.262 against 0.271) was smaller than a change of processor moved the
+#: result (0.270); the option stays for other motion
+FILTER_STARTS = ()
 
 
 def combine_minima(solutions, merge_tol: float):
