@@ -3,8 +3,8 @@
 The RBPF methods' raw standard deviations are too small on simulated arm motion (their
 +-1 sd bands held the truth 40-50 % of the time instead of 68 %): the regime model is a
 Gaussian-mixture approximation of movement, and the errors it leaves are heavier-tailed
-than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf`` and ``rbpf-smoother`` (HUMAN
-regimes, I2A, default particle counts, started from the true first state as in the
+than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother`` and
+``map-smoother`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
 *training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9), and fits
 the factors with :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` is fitted on
