@@ -43,6 +43,11 @@ def _estimator_args(p, seed_help):
                    help="particle count (default 3000; rbpf, rbpf-smoother, map-smoother 1024)")
     p.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--window", type=_nonnegative_float, default=None, metavar="SECONDS",
+                   help="estimate in windows of this many seconds (10 s of overlap each side, "
+                        "every sample kept once; bounded memory): default 300 for the offline "
+                        "methods (rbpf-smoother, map-smoother: ~100 MiB per minute otherwise), "
+                        "the whole recording for the online filters; 0: the whole recording")
     p.add_argument("--raw-sd", action="store_true",
                    help="rbpf, rbpf-smoother, map-smoother: report the mixture's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
@@ -60,6 +65,28 @@ def _positive_int(s):
         raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
+    return v
+
+
+DEFAULT_OFFLINE_WINDOW = 300.0
+
+
+def _window(a):
+    """Seconds per window for ``estimate``/``batch`` (None: the whole recording)."""
+    from ..estimators import OFFLINE_METHODS
+
+    if a.window is None:
+        return DEFAULT_OFFLINE_WINDOW if a.method.lower() in OFFLINE_METHODS else None
+    return a.window or None
+
+
+def _nonnegative_float(s):
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected zero or a positive number, got {v}")
     return v
 
 
@@ -337,8 +364,9 @@ def run_estimate(recording, layout, method, particles, seed, out, init_from=None
     model, (t, Z) = load_recording(recording, layout)
     model = _with_transition(model, transition)
     x0 = read_initial_state(init_from) if init_from else None
+    windowed = opts.get("window_s") is not None and t[-1] - t[0] >= opts["window_s"]
     res = estimate(method, model, t, Z, n_particles=particles, seed=seed, x0=x0,
-                   progress=_progress(len(t), method), **opts)
+                   progress=None if windowed else _progress(len(t), method), **opts)
     write_estimate(out, res)
     return res
 
@@ -346,7 +374,7 @@ def run_estimate(recording, layout, method, particles, seed, out, init_from=None
 def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
                        a.transition, ess_threshold=a.ess_threshold, resampling_scheme=a.resampling,
-                       backend=a.backend, calibrated_sd=not a.raw_sd)
+                       backend=a.backend, calibrated_sd=not a.raw_sd, window_s=_window(a))
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -448,7 +476,7 @@ def cmd_batch(a):
 
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, a.method, n_particles=a.particles, seed=a.seed, workers=a.workers,
-                        progress=prog, calibrated_sd=not a.raw_sd)
+                        progress=prog, calibrated_sd=not a.raw_sd, window_s=_window(a))
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "

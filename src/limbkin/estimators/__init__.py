@@ -85,8 +85,24 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
 
 
 def estimate(method: str, model, time, Z, *, n_particles: int | None = None, seed: int = 0,
-             x0=None, progress=None, **particle_options) -> FilterResult:
-    """Run ``method`` (online or offline, see the table above) over a whole recording."""
+             x0=None, progress=None, window_s: float | None = None, overlap_s: float = 10.0,
+             **particle_options) -> FilterResult:
+    """Run ``method`` (online or offline, see the table above) over a whole recording.
+
+    ``window_s``: estimate in windows of that many seconds, each with ``overlap_s`` seconds
+    of context on either side, keeping every sample once (bounded memory for long
+    recordings; :mod:`limbkin.estimators.windowed`); None: the whole recording at once.
+    A recording no longer than one window is estimated whole.
+    """
+    if window_s is not None:
+        from .windowed import estimate_windowed
+
+        def one(t, z, s, x):
+            return estimate(method, model, t, z, n_particles=n_particles, seed=s, x0=x,
+                            **particle_options)
+
+        return estimate_windowed(one, time, Z, window_s=window_s, overlap_s=overlap_s,
+                                 seed=seed, x0=x0, progress=progress)
     key = method.lower()
     if key in OFFLINE_METHODS:
         unknown = set(particle_options) - PARTICLE_OPTIONS
