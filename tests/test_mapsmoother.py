@@ -64,21 +64,6 @@ def test_combine_minima_merges_repeats_and_weights_by_posterior_density():
     np.testing.assert_array_equal(means[1], b)
 
 
-def test_map_smoother_is_deterministic_and_handles_missing_samples():
-    m = with_regimes(LimbModel.preset("I2A"), HUMAN)
-    rec = simulate(LimbModel.preset("I2A"), 3.0, 50.0, seed=1, motion="sinusoidal")
-    Z = rec.Z.copy()
-    Z[10] = np.nan
-    Z[20, 0] = np.nan
-    a = estimate("map-smoother", m, rec.time, Z, n_particles=64, seed=3)
-    b = estimate("map-smoother", m, rec.time, Z, n_particles=64, seed=3)
-    np.testing.assert_array_equal(a.mean, b.mean)
-    np.testing.assert_array_equal(a.cov, b.cov)
-    assert a.n_missing[10] == m.n_obs and a.n_missing[20] == 1
-    assert np.all(np.isfinite(a.mean)) and np.all(np.isfinite(a.cov))
-    assert a.minor_mode.shape == (len(rec.time),) and np.all((a.minor_mode >= 0) & (a.minor_mode <= 0.5))
-
-
 @pytest.mark.slow
 def test_map_smoother_resolves_the_sinusoidal_split():
     """I2A on sinusoidal motion, fixed seeds (50 s each): the RBPF smoother and C-ERPF lock

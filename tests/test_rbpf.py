@@ -97,22 +97,28 @@ def test_rbpf_with_regimes_converges_to_the_enumerated_mixture():
     assert np.max(np.abs(kf - mean) / np.sqrt(np.diag(cov))) > 0.05
 
 
-def test_rbpf_is_deterministic_and_handles_missing_samples():
+@pytest.mark.parametrize("method", ["rbpf", "map-smoother"])
+def test_rbpf_methods_are_deterministic_and_handle_missing_samples(method):
     m = with_regimes(LimbModel.preset("I2A"), HUMAN)
-    rec = simulate(LimbModel.preset("I2A"), 2.0, 50.0, seed=1, motion="reaching")
+    rec = simulate(LimbModel.preset("I2A"), 3.0, 50.0, seed=1,
+                   motion="reaching" if method == "rbpf" else "sinusoidal")
     Z = rec.Z.copy()
     Z[10] = np.nan
     Z[20, 0] = np.nan
-    a = estimate("rbpf", m, rec.time, Z, n_particles=64, seed=3)
-    b = estimate("rbpf", m, rec.time, Z, n_particles=64, seed=3)
-    c = estimate("rbpf", m, rec.time, Z, n_particles=64, seed=4)
+    a = estimate(method, m, rec.time, Z, n_particles=64, seed=3)
+    b = estimate(method, m, rec.time, Z, n_particles=64, seed=3)
+    c = estimate(method, m, rec.time, Z, n_particles=64, seed=4)
     np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.cov, b.cov)
     assert not np.allclose(a.mean, c.mean)
     assert a.n_missing[10] == m.n_obs and a.n_missing[20] == 1
     assert np.all(np.isfinite(a.mean)) and np.all(np.isfinite(a.cov))
     np.testing.assert_allclose(a.regime_probs.sum(axis=2), 1.0, atol=1e-12)
-    with pytest.raises(InputError, match="offline"):
-        make_filter("rbpf-smoother", m)
+    assert a.minor_mode.shape == (len(rec.time),)
+    assert np.all((a.minor_mode >= 0) & (a.minor_mode <= 0.5))
+    for offline in ("rbpf-smoother", "map-smoother"):
+        with pytest.raises(InputError, match="offline"):
+            make_filter(offline, m)
 
 
 @pytest.mark.slow

@@ -364,9 +364,8 @@ def run_estimate(recording, layout, method, particles, seed, out, init_from=None
     model, (t, Z) = load_recording(recording, layout)
     model = _with_transition(model, transition)
     x0 = read_initial_state(init_from) if init_from else None
-    windowed = opts.get("window_s") is not None and t[-1] - t[0] >= opts["window_s"]
     res = estimate(method, model, t, Z, n_particles=particles, seed=seed, x0=x0,
-                   progress=None if windowed else _progress(len(t), method), **opts)
+                   progress=_progress(len(t), method), **opts)
     write_estimate(out, res)
     return res
 

@@ -92,9 +92,10 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     ``window_s``: estimate in windows of that many seconds, each with ``overlap_s`` seconds
     of context on either side, keeping every sample once (bounded memory for long
     recordings; :mod:`limbkin.estimators.windowed`); None: the whole recording at once.
-    A recording no longer than one window is estimated whole.
+    A recording shorter than one window is estimated whole.  ``progress`` (a wrapper of
+    the per-sample loop) is used for a whole-recording run only.
     """
-    if window_s is not None:
+    if window_s is not None and len(time) and time[-1] - time[0] >= window_s:
         from .windowed import estimate_windowed
 
         def one(t, z, s, x):
@@ -102,7 +103,7 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
                             **particle_options)
 
         return estimate_windowed(one, time, Z, window_s=window_s, overlap_s=overlap_s,
-                                 seed=seed, x0=x0, progress=progress)
+                                 seed=seed, x0=x0)
     key = method.lower()
     if key in OFFLINE_METHODS:
         unknown = set(particle_options) - PARTICLE_OPTIONS

@@ -15,17 +15,18 @@ the upper arm held still it reaches the truth's basin, and the lower J tells whi
    recording (regime-sampling forward pass, IEKS along the heaviest lineages);
 2. fits the IEKS under one transition covariance -- the model's ``Q`` (for a model with
    regimes, their moment-matched mixture, :meth:`Regimes.mixture_q`; the HUMAN mixture is
-   within a few per cent of the ML Q of the training motion) -- from K + 1 starts: the RBPF
+   within 2 % of the ML Q of the training motion on the upper arm, 20-40 % looser on the
+   forearm) -- from K + 1 starts: the RBPF
    smoother's mean, and the "neutral splits" of
    :func:`~limbkin.estimators.smoothing.neutral_split_start` (its forearm kept, the upper
-   arm held still at phi1 = c for each c of ``split_starts``), and the means of the online
-   filters named in ``filter_starts`` (none by default; see :data:`FILTER_STARTS`);
+   arm held still at phi1 = c for each c of ``split_starts``);
 3. keeps the distinct minima (two trajectories whose phi1 differ by less than ``merge_tol``
    rad on average are one minimum) and weights them by the posterior density at each,
    exp(-J): a minimum 10 units of J above the best carries e^-10 of its mass.  Not by the
    Laplace evidence (density times the volume of the Gauss-Newton covariance): along the
-   weakly observed split that volume is large exactly where the data say little, and
-   ranking by it picked the worse split in 4 of 12 simulated runs measured (README);
+   weakly observed split that volume is large exactly where the data say little; measured
+   over 10 seeds (README) it was worse on reaching (phi1 0.061 against 0.041), the same on
+   sinusoidal motion and better only on the stop-and-go protocol (0.070 against 0.085);
 4. reports the mixture of the minima (means; Laplace covariances plus the spread of the
    means), ``minor_mode`` = the mass away from the heaviest minimum where they disagree on
    phi1 (:func:`~limbkin.estimators.rbpf.minor_mode_mass`), and, where the regime model
@@ -44,17 +45,12 @@ import numpy as np
 from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
-from .rbpf import RBPFSmoother, _sd_scale, minor_mode_mass
+from .rbpf import RBPFSmoother, _sd_scale, mixture_result, smoother_prior
 from .results import FilterResult
 from .smoothing import ieks, neutral_split_start
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
-#: online filters whose means are starts too (run on the same model and seed); none by
-#: default: a C-ERPF start never won in 15 simulated runs checked, and on the pendulum its
-#: effect (IAG phi1 0.262 against 0.271) was smaller than a change of processor moved the
-#: result (0.270); the option stays for other motion
-FILTER_STARTS = ()
 
 
 def combine_minima(solutions, merge_tol: float):
@@ -85,15 +81,13 @@ class MAPSmoother:
     method = "map-smoother"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 split_starts=SPLIT_STARTS, filter_starts=FILTER_STARTS, iterations: int = 25,
-                 merge_tol: float = 0.02,
+                 split_starts=SPLIT_STARTS, iterations: int = 25, merge_tol: float = 0.02,
                  ess_threshold: float = 0.5, backend: str = "numba", calibrated_sd: bool = True):
         if int(iterations) < 1:
             raise InputError(f"iterations: expected at least 1, got {iterations}")
         self.model, self.x0 = model, x0
         self.n_particles, self.seed = int(n_particles), seed
         self.split_starts = tuple(float(c) for c in split_starts)
-        self.filter_starts = tuple(str(m) for m in filter_starts)
         self.iterations, self.merge_tol = int(iterations), float(merge_tol)
         self.ess_threshold, self.backend = ess_threshold, backend
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
@@ -105,31 +99,13 @@ class MAPSmoother:
                            ess_threshold=self.ess_threshold, backend=self.backend,
                            calibrated_sd=False).smooth(time, Z, progress)
         single = replace(md, regimes=None)          # q is already the regimes' mixture
-        if self.x0 is not None:
-            m0, P0 = single.project(np.asarray(self.x0, float)), single.Q
-        else:
-            m0, P0 = pre.mean[0], pre.cov[0] + 1e-12 * np.eye(6)
+        m0, P0 = smoother_prior(single, self.x0, pre.mean[0], pre.cov[0])
         # the smoother's mean is continuous in phi (unwrap it before using it as a start)
         start0 = pre.mean.copy()
         start0[:, [0, 3]] = np.unwrap(start0[:, [0, 3]], axis=0)
         starts = [start0] + [neutral_split_start(single, start0, c) for c in self.split_starts]
-        for name in self.filter_starts:   # other filters' means (their own seeds: the same)
-            from . import estimate
-
-            X = estimate(name, md, time, Z, seed=self.seed, x0=self.x0).mean.copy()
-            X[:, [0, 3]] = np.unwrap(X[:, [0, 3]], axis=0)
-            starts.append(X)
-        sols = [ieks(single, time, Z, X0, m0, P0, self.iterations) for X0 in starts]
+        F = single.F_steps(time)
+        sols = [ieks(single, time, Z, X0, m0, P0, self.iterations, F=F) for X0 in starts]
         w, means, covs = combine_minima(sols, self.merge_tol)
-        mean = np.einsum("l,lti->ti", w, means)
-        d = means - mean
-        cov = np.einsum("l,ltij->tij", w, covs) + np.einsum("l,lti,ltj->tij", w, d, d)
-        sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
-        minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(len(time))])
-        if self.sd_scale is not None:
-            cov = cov * np.outer(self.sd_scale, self.sd_scale)
-        return FilterResult(method=self.method, time=time, mean=kin.wrap_state(mean), cov=cov,
-                            ess=pre.ess, resampled=pre.resampled,
-                            loglik_increments=pre.loglik_increments, n_missing=pre.n_missing,
-                            collapsed=pre.collapsed, n_particles=self.n_particles,
-                            regime_probs=pre.regime_probs, minor_mode=minor)
+        return mixture_result(self.method, time, w, means, covs, pre, self.sd_scale,
+                              self.n_particles)

@@ -218,6 +218,35 @@ def minor_mode_mass(values, sds, w, gap: float = MODE_GAP) -> float:
     return min(below, 1.0 - below)
 
 
+def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
+    """(m0, P0) of a smoother's MAP cost: N(x0 projected into C, Q) when the initial state
+    is given (the simulation study's prior), else the forward pass's first estimate."""
+    if x0 is not None:
+        return model.project(np.asarray(x0, float)), model.Q
+    return first_mean, first_cov + 1e-12 * np.eye(6)
+
+
+def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scale,
+                   n_particles: int) -> FilterResult:
+    """A smoother's answer from L smoothed trajectories: the mixture with weights ``w``
+    (L,) of ``means`` (L, T, 6) and Laplace covariances ``covs`` (L, T, 6, 6) -- mean
+    sum w_l m_l, covariance sum w_l (P_l + d_l d_l^T) -- ``minor_mode`` from their upper-arm
+    angles (:func:`minor_mode_mass`), the covariance scaled by the sd factors ``sd_scale``
+    (or None) as diag(s) P diag(s), and the forward pass ``fwd``'s per-sample diagnostics."""
+    mean = np.einsum("l,lti->ti", w, means)
+    d = means - mean
+    cov = np.einsum("l,ltij->tij", w, covs) + np.einsum("l,lti,ltj->tij", w, d, d)
+    sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
+    minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(len(time))])
+    if sd_scale is not None:
+        cov = cov * np.outer(sd_scale, sd_scale)
+    return FilterResult(method=method, time=time, mean=kin.wrap_state(mean), cov=cov,
+                        ess=fwd.ess, resampled=fwd.resampled,
+                        loglik_increments=fwd.loglik_increments, n_missing=fwd.n_missing,
+                        collapsed=fwd.collapsed, n_particles=n_particles,
+                        regime_probs=fwd.regime_probs, minor_mode=minor)
+
+
 def _sd_scale(model: LimbModel, method: str):
     """The sd factors (6,) the model's regimes carry for ``method`` (None without)."""
     return None if model.regimes is None else model.regimes.sd_scale_for(method)
@@ -411,30 +440,17 @@ class RBPFSmoother:
             picks.append((int(j), lin))
             if len(picks) == self.lineages:
                 break
-        if self.x0 is not None:
-            m0, P0 = md.project(np.asarray(self.x0, float)), md.Q
-        else:
-            m0, P0 = fwd.mean[0], fwd.cov[0] + 1e-12 * np.eye(6)
+        m0, P0 = smoother_prior(md, self.x0, fwd.mean[0], fwd.cov[0])
+        F = md.F_steps(time)
         means, covs, wts = [], [], []
         T = len(time)
         for j, lin in picks:
             regs = np.stack([flt.regime_paths[t][:, lin[t]] for t in range(T)])
             q = np.concatenate([flt._reg.q[0][regs[:, 0]], flt._reg.q[1][regs[:, 1]]], axis=1)
-            X, P, _ = ieks(md, time, Z, fwd.mean, m0, P0, self.iterations, q=q)
+            X, P, _ = ieks(md, time, Z, fwd.mean, m0, P0, self.iterations, q=q, F=F)
             means.append(X)
             covs.append(P)
             wts.append(w_last[j])
         wts = np.array(wts) / np.sum(wts)
-        means, covs = np.array(means), np.array(covs)
-        mean = np.einsum("l,lti->ti", wts, means)
-        d = means - mean
-        cov = np.einsum("l,ltij->tij", wts, covs) + np.einsum("l,lti,ltj->tij", wts, d, d)
-        minor = np.array([minor_mode_mass(means[:, t, 0], np.sqrt(np.maximum(covs[:, t, 0, 0], 0.0)), wts)
-                          for t in range(T)])
-        if self.sd_scale is not None:
-            cov = cov * np.outer(self.sd_scale, self.sd_scale)
-        return FilterResult(method=self.method, time=time, mean=kin.wrap_state(mean), cov=cov,
-                            ess=fwd.ess, resampled=fwd.resampled,
-                            loglik_increments=fwd.loglik_increments, n_missing=fwd.n_missing,
-                            collapsed=fwd.collapsed, n_particles=self.n_particles,
-                            regime_probs=fwd.regime_probs, minor_mode=minor)
+        return mixture_result(self.method, time, wts, np.array(means), np.array(covs), fwd,
+                              self.sd_scale, self.n_particles)

@@ -152,13 +152,15 @@ def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
 
 
 def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
-         damping: float = 1.0, q=None):
+         damping: float = 1.0, q=None, F=None):
     """Levenberg-Marquardt IEKS from ``X_init``: returns (X, P (T, 6, 6), J).
 
     ``q``: per-step transition variances (T, 6) (row t: step t-1 -> t), else the model's.
+    ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand
+    (callers fitting several starts or paths on one recording compute them once).
     """
     X = np.array(X_init, float)
-    F = model.F_steps(time)
+    F = model.F_steps(time) if F is None else F
     J = map_cost(model, time, Z, X, m0, P0, q, F)
     lam = damping
     for _ in range(iterations):

@@ -58,17 +58,12 @@ def stitch(method: str, time, parts) -> FilterResult:
 
 
 def estimate_windowed(run, time, Z, *, window_s: float, overlap_s: float = 10.0, seed: int = 0,
-                      x0=None, progress=None) -> FilterResult:
+                      x0=None) -> FilterResult:
     """Estimate a recording window by window (module doc).
 
     ``run(time, Z, seed, x0)`` estimates one stretch and returns its FilterResult.
-    ``progress``: wraps the list of windows (e.g. a tqdm bar), or None.
     """
     time, Z = np.asarray(time, float), np.asarray(Z, float)
-    slices = window_slices(time, window_s, overlap_s)
-    it = slices if progress is None else progress(slices)
-    parts = []
-    for k, (rs, ks) in enumerate(it):
-        res = run(time[rs], Z[rs], seed + k, x0 if k == 0 else None)
-        parts.append((res, rs, ks))
+    parts = [(run(time[rs], Z[rs], seed + k, x0 if k == 0 else None), rs, ks)
+             for k, (rs, ks) in enumerate(window_slices(time, window_s, overlap_s))]
     return stitch(parts[0][0].method, time, parts)

@@ -34,12 +34,13 @@ def fit_human_sd_scale(regimes: Regimes, seeds=TRAINING_SEEDS, motions=MOTION_KI
     ``METHOD_MOTIONS``); each run's filter seed is its recording's seed."""
     sensors = LimbModel.preset(layout)
     model = with_regimes(sensors, regimes)
+    runs = {}                                  # (motion, seed) -> recording, simulated once
     for method in SD_SCALE_METHODS:
-        recs, run_seeds = [], []
-        for motion in METHOD_MOTIONS.get(method, motions):
-            for s in seeds:
+        keys = [(motion, s) for motion in METHOD_MOTIONS.get(method, motions) for s in seeds]
+        for motion, s in keys:
+            if (motion, s) not in runs:
                 r = simulate(sensors, duration, rate, seed=s, motion=motion)
-                recs.append((r.time, r.Z, r.truth))
-                run_seeds.append(s)
-        model = calibrate_sd(model, recs, (method,), x0_from_reference=True, seeds=run_seeds)
+                runs[motion, s] = (r.time, r.Z, r.truth)
+        model = calibrate_sd(model, [runs[k] for k in keys], (method,), x0_from_reference=True,
+                             seeds=[s for _, s in keys])
     return model.regimes
