@@ -1,12 +1,21 @@
-"""Which processor the compiled kernels are built for (read before numba is imported).
+"""Which processor model the compiled kernels are tuned for (read before numba is imported).
 
-numba compiles for the host processor by default.  On processors with AVX-512 that was
-measured to be *slower* for limbkin's kernels than code for the AVX2 level: on a 2-core
-Xeon VM reporting "rocketlake", C-ERPF (I2A, 3000 particles, one thread) ran 10.4 M
-particle-steps/s with host code and 14.3-14.5 M with AVX2 code (``haswell``), and the RBPF
-step took 2.69 ms against 1.60-1.73 ms (``limbkin bench``, README "Speed").  So where the
-host has AVX-512 and the user has not chosen a target, limbkin asks numba for ``haswell``
-(AVX2 + FMA, which every AVX-512 processor has).
+numba compiles for the host's processor model with the host's instruction-set features.  On
+Intel processors with AVX-512 whose LLVM tuning prefers 256-bit vectors (Ice Lake, Rocket
+Lake, Sapphire Rapids server models) the loop vectoriser then uses 256-bit registers,
+although 512-bit ones are there; limbkin's particle loops run faster with 512-bit vectors.
+Measured on a 2-core Xeon VM reporting "rocketlake" (C-ERPF, I2A, 3000 particles, one
+thread; ``limbkin bench`` and README "Speed"):
+
+* host model and features (256-bit vectors): 10.4-10.9 M particle-steps/s, RBPF step 2.69 ms;
+* model ``haswell`` with the host's features (512-bit vectors): 13.7-14.5 M, RBPF 1.6-2.1 ms;
+* true AVX2 code (``haswell`` and only its features): 7.4 M.
+
+numba passes the host's feature list whatever model is named (``NUMBA_CPU_FEATURES`` unset),
+so naming ``haswell`` changes the tuning -- ``haswell`` has no 256-bit preference -- and
+keeps AVX-512 enabled.  So where the host has AVX-512 and the user has chosen neither model
+nor features, limbkin sets ``NUMBA_CPU_NAME=haswell``.  (An earlier version of this note
+called that "AVX2 code"; the generated loops use 512-bit AVX-512 registers.)
 
 This sets ``NUMBA_CPU_NAME`` for the whole process, so it also applies to other numba code
 compiled in it; it takes effect only if numba is not yet imported when limbkin is.  Opt
@@ -20,7 +29,8 @@ import os
 import platform
 import sys
 
-AVX2_TARGET = "haswell"
+#: the processor model named on AVX-512 hosts (its tuning lets LLVM use 512-bit vectors)
+TUNING_MODEL = "haswell"
 
 
 def _host_flags() -> set[str]:
@@ -44,7 +54,7 @@ def choose_numba_target(environ=os.environ, flags=None, machine=None) -> str | N
     if machine not in ("x86_64", "amd64"):
         return None
     flags = _host_flags() if flags is None else set(flags)
-    return AVX2_TARGET if "avx512f" in flags and {"avx2", "fma"} <= flags else None
+    return TUNING_MODEL if "avx512f" in flags and {"avx2", "fma"} <= flags else None
 
 
 def apply() -> str | None:

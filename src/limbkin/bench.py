@@ -130,9 +130,10 @@ def run(quick: bool = False, out=print):
     budget = 0.5 if quick else 4.0
     from numba.core import config as numba_config
 
-    target = numba_config.CPU_NAME or "host"
+    target = (f"model {numba_config.CPU_NAME or 'host'}, "
+              + ("host features" if numba_config.CPU_FEATURES is None else f"features {numba_config.CPU_FEATURES}"))
     out(f"limbkin bench: C-ERPF, I2A, one thread{' (quick)' if quick else ''}; "
-        f"machine: {os.cpu_count()} cores; kernels compiled for: {target}")
+        f"machine: {os.cpu_count()} cores; kernels: {target}")
     out(f"{'N':>7} {'path':<7} {'particle-steps/s':>17} {'x real time':>12} {'peak MiB':>9} {'speed-up':>9}")
     rows = []
     for n in sizes:
