@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from limbkin.cli.main import main
@@ -152,6 +153,30 @@ def test_calibrate_fit_q_writes_the_fitted_transition(tmp_path):
     assert len(q) == 6 and q[0] < 1e-6   # angles: far tighter than the paper's 1e-4
     p = run("calibrate", rec, "--layout", "I2A", "--fit-q", "-o", out)
     assert p.returncode == 2 and "--fit-q needs --reference" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_calibrate_fit_posture_writes_a_prior_the_estimators_read(tmp_path):
+    rec, truth, out, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "cal.toml", "est.csv"))
+    main(["simulate", "--motion", "reaching", "--duration", "6", "-o", str(rec), "--truth", str(truth)])
+    p = run("calibrate", rec, "--layout", "I2A", "--reference", truth, "--fit-posture", "-o", out)
+    assert p.returncode == 0, p.stderr
+    import tomllib
+
+    from limbkin.io import read_states
+    from limbkin.model import LimbModel
+
+    post = tomllib.loads(out.read_text())["posture"]
+    _, X, _ = read_states(truth)
+    # the written prior is the reference's angles' circular mean and sd about it
+    A = X[:, [0, 3]]
+    mu = np.arctan2(np.sin(A).mean(axis=0), np.cos(A).mean(axis=0))
+    np.testing.assert_allclose(post["mean"], mu, atol=1e-9)
+    np.testing.assert_allclose(post["sd"], np.sqrt(((A - mu) ** 2).mean(axis=0)), rtol=1e-9)
+    assert LimbModel.load(out).posture is not None
+    assert main(["estimate", str(rec), "--layout", str(out), "--method", "map-smoother",
+                 "--particles", "16", "-o", str(est)]) == 0
+    p = run("calibrate", rec, "--layout", "I2A", "--fit-posture", "-o", out)
+    assert p.returncode == 2 and "--fit-posture needs --reference" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_reproduce_rejects_unknown_rows():

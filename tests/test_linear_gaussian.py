@@ -33,8 +33,11 @@ def simulate_linear(model, seed):
     return np.arange(T) * 0.02, np.array(Z)
 
 
-def textbook_kalman(model, Z):
-    """Independent KF: prior N(X0, Q), update z_0, then predict / update (simple form)."""
+def textbook_kalman(model, Z, extra=None):
+    """Independent KF: prior N(X0, Q), update z_0, then predict / update (simple form).
+
+    ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows observed at every sample after the data
+    (a second update); the log-likelihood stays the data's."""
     F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
     H = model.jacobian(np.zeros(6))[0]
     x, P = X0.copy(), Q.copy()
@@ -42,12 +45,15 @@ def textbook_kalman(model, Z):
     for t, z in enumerate(Z):
         if t:
             x, P = F @ x, F @ P @ F.T + Q
-        S = H @ P @ H.T + R
-        K = P @ H.T @ np.linalg.inv(S)
-        y = z - H @ x
-        ll += -0.5 * (y @ np.linalg.solve(S, y) + np.log(np.linalg.det(2 * np.pi * S)))
-        x = x + K @ y
-        P = (np.eye(6) - K @ H) @ P
+        updates = [(H, R, z, True)] + ([(extra[0], np.diag(extra[1]), extra[2], False)] if extra else [])
+        for Hk, Rk, zk, data in updates:
+            S = Hk @ P @ Hk.T + Rk
+            K = P @ Hk.T @ np.linalg.inv(S)
+            y = zk - Hk @ x
+            if data:
+                ll += -0.5 * (y @ np.linalg.solve(S, y) + np.log(np.linalg.det(2 * np.pi * S)))
+            x = x + K @ y
+            P = (np.eye(6) - K @ Hk) @ P
         means.append(x)
         covs.append(P)
     return np.array(means), np.array(covs), ll

@@ -78,3 +78,40 @@ def test_walking_experiment_fits_the_forearm_imu_in_g():
     # read as g, the forearm accelerometer's fit leaves ~2.4 m/s^2 of residual; read with the
     # channel table's m/s^2 the signal would be 9.8 times too small to fit at all
     assert r["axes"]["forearm"]["rms"] < 5.0
+
+
+@needs_pendulum
+@pytest.mark.slow
+def test_pendulum_posture_prior_resolves_the_split_where_c_erpf_does_not():
+    """IA (one accelerometer on segment 2), a trial other than the calibration one: with
+    the regimes and the posture prior fitted on the calibration trial's reference, the
+    map-smoother's angles beat C-ERPF's (README pendulum section: 0.07 / 0.06 against
+    0.21 / 0.09 over the nine trials); without the prior it does not."""
+    from dataclasses import replace
+
+    from limbkin.calibration import apply_tilts, calibrate_with_reference
+    from limbkin.estimators import estimate
+    from limbkin.experiments.pendulum import TRIALS, trial_data
+    from limbkin.metrics import evaluate
+    from limbkin.model import fit_posture, fit_regimes, with_posture, with_regimes
+
+    model, grid, Z, truth = trial_data(PENDULUM, *TRIALS[0], "IA")
+    cal = calibrate_with_reference(model, grid, Z, truth, sync_max_s=0.3)
+    cm = replace(cal.model, name=model.name)
+    ref = np.column_stack([np.interp(grid - cal.offset_s, grid, truth[:, k], left=np.nan, right=np.nan)
+                           for k in range(6)])
+    fitted = with_regimes(cm, fit_regimes([(grid, ref)], 3))
+    posture = with_posture(fitted, fit_posture([(grid, ref)]))
+    _, g, Zt, Xt = trial_data(PENDULUM, "04", 2, "IA")
+    Zt = apply_tilts(Zt, cm, cal.tilts)
+    off = calibrate_with_reference(cm, g, Zt, Xt, sync_max_s=0.3).offset_s
+    Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan) for k in range(6)])
+    score = {}
+    for name, meth, mdl in (("c-erpf", "c-erpf", cm), ("plain", "map-smoother", fitted),
+                            ("posture", "map-smoother", posture)):
+        res = estimate(meth, mdl, g, Zt, n_particles=3000 if meth == "c-erpf" else None, seed=0)
+        score[name] = evaluate(res.mean, Xs, res.sd)["score"]
+    for a in ("phi1", "phi2"):
+        assert score["posture"][a] < score["c-erpf"][a], (a, score)
+    assert score["posture"]["phi1"] < 0.6 * score["c-erpf"]["phi1"], score
+    assert score["plain"]["phi1"] > score["posture"]["phi1"], score

@@ -17,10 +17,15 @@ from limbkin.simulate import simulate
 from test_linear_gaussian import X0, gyro_model, simulate_linear
 
 
-def textbook_rts(model, Z):
-    """Independent KF (simple form, matrix inverses) + RTS, prior N(X0, Q) at t = 0."""
+def textbook_rts(model, Z, extra=None):
+    """Independent KF (simple form, matrix inverses) + RTS, prior N(X0, Q) at t = 0.
+    ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows appended to every sample's observation."""
     F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
     H = model.jacobian(np.zeros(6))[0]
+    if extra is not None:
+        H = np.vstack([H, extra[0]])
+        R = np.diag(np.concatenate([model.R_diag, extra[1]]))
+        Z = np.column_stack([Z, np.tile(extra[2], (len(Z), 1))])
     x, P = X0.copy(), Q.copy()
     mf, Pf, mp, Pp = [], [], [], []
     for t, z in enumerate(Z):

@@ -213,6 +213,9 @@ def layout_toml(cal: Calibration, source_doc: dict | None = None) -> str:
     out += ["[bounds]", f"lower = {_toml_value(list(m.lower))}", f"upper = {_toml_value(list(m.upper))}"]
     # a regime model is written whole (its moment-matched q alone would lose it)
     out += [m.regimes.as_toml()] if m.regimes is not None else ["[transition]", f"q = {_toml_value(list(m.q))}"]
+    if m.posture is not None:
+        out += ["[posture]", f"mean = [{m.posture.mean[0]!r}, {m.posture.mean[1]!r}]",
+                f"sd = [{m.posture.sd[0]!r}, {m.posture.sd[1]!r}]"]
     return "\n".join(out) + "\n"
 
 

@@ -245,12 +245,17 @@ def build_parser() -> argparse.ArgumentParser:
                     "(on the recording's times), for evaluating estimates against it")
     cb.add_argument("--fit-q", action="store_true", help="with --reference: also set the transition "
                     "variances q to their maximum-likelihood values on the reference trajectory")
+    cb.add_argument("--fit-posture", action="store_true", help="with --reference: also write a "
+                    "posture prior (the reference angles' circular mean and sd; used by the offline "
+                    "methods' MAP fits, limbkin.model.posture)")
     cb.add_argument("-o", "--output", required=True, help="calibrated layout .toml to write")
 
     pe = sub.add_parser("pendulum", help="results on the RepoIMU pendulum (Tests 03-05), Table 7/8 layout",
                         **_fmt("Reference from the Vicon quaternions, IMU channels from the "
                                "sample-and-hold exports, geometry from calibration on Test03 Trial 1, "
-                               "then DA, IAG and IA with EKF, C-EKF, ERPF and C-ERPF on all 9 trials "
+                               "then DA, IAG and IA with EKF, C-EKF, ERPF and C-ERPF on all 9 trials, "
+                               "and limbkin's RBPF methods with transition regimes (+fitted) and "
+                               "also a posture prior (+posture) fitted on the calibration trial "
                                "(data: Szczęsna et al., ICCVG 2016, RepoIMU)."))
     pe.add_argument("--data", default="../shared/data/repoimu_pendulum",
                     help="folder with the Pendulum_TestXX_TrialN_Segment_K.csv files")
@@ -600,9 +605,21 @@ def cmd_calibrate(a):
             q = fit_transition_q([(t, Xs)])
             cal = replace(cal, model=with_q(cal.model, q))
             print("transition q (ML on the reference): " + ", ".join(f"{v:.3g}" for v in q))
+        if a.fit_posture:
+            from dataclasses import replace
+
+            from ..model import fit_posture, with_posture
+
+            Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
+                                  for k in range(6)])
+            post = fit_posture([(t, Xs)])
+            cal = replace(cal, model=with_posture(cal.model, post))
+            print(f"posture prior (reference): phi1 {post.mean[0]:.3f} +- {post.sd[0]:.3f} rad, "
+                  f"phi2 {post.mean[1]:.3f} +- {post.sd[1]:.3f} rad")
     else:
-        if a.fit_q:
-            raise InputError("--fit-q needs --reference (the states whose steps it fits)")
+        if a.fit_q or a.fit_posture:
+            raise InputError(f"{'--fit-q' if a.fit_q else '--fit-posture'} needs --reference "
+                             "(the states it fits)")
         cal = calibrate_at_rest(model, t, Z)
     doc = tomllib.loads(Path(a.layout).read_text()) if str(a.layout).lower().endswith(".toml") else None
     Path(a.output).write_text(layout_toml(cal, doc))

@@ -323,35 +323,50 @@ class RBPF(OnlineFilter):
 
     def _update(self, z) -> float:
         """Joseph-form EKF update of every particle; weights times the predictive density.
-        Returns log sum_i w_{t-1,i} N(z; h(m-_i), S_i)."""
+        Returns log sum_i w_{t-1,i} N(z; h(m-_i), S_i).  With a posture prior on the model,
+        a second update by its pseudo-observations phi1 = mu1, phi2 = mu2 (variances sd^2,
+        residuals wrapped) follows, and the weights take its predictive density too (the
+        prior's factor of the posterior); the returned value stays the data's."""
         md = self.model
         ok = np.isfinite(z)
-        if not ok.any():
-            return 0.0
-        Rk = md.R_diag[ok]
-        hp = md.h(self.m)[:, ok]
-        H = md.jacobian(self.m)[:, ok]
+        ll = 0.0
+        if ok.any():
+            H = md.jacobian(self.m)[:, ok]
+            ll = self._reweight(self._ekf_update(H, z[ok] - md.h(self.m)[:, ok], md.R_diag[ok]))
+        if md.posture is not None:
+            mu, prec = md.posture.state_terms()
+            ang = list(kin.ANGLE_INDICES)
+            H = np.zeros((self.N, 2, 6))
+            H[:, 0, ang[0]] = H[:, 1, ang[1]] = 1.0
+            y = kin.wrap_angle(mu[ang] - self.m[:, ang])
+            lp = self._reweight(self._ekf_update(H, y, 1.0 / prec[ang]))
+            if lp == -np.inf:   # nothing left to weigh: the data's outcome stands
+                return -np.inf
+        return ll
+
+    def _ekf_update(self, H, y, Rk):
+        """The update of every particle's EKF by innovations y (N, m), Jacobians H (N, m, 6)
+        and noise variances Rk (m,): m and P in place; returns log N(y_i; 0, S_i) (N,)."""
+        md = self.model
         if self.backend == "numba":
-            y = np.ascontiguousarray(z[ok] - hp)
             dm, ll = np.empty((self.N, 6)), np.empty(self.N)
-            _update_kernel(self.P, np.ascontiguousarray(H), y, np.ascontiguousarray(Rk), dm, ll)
+            _update_kernel(self.P, np.ascontiguousarray(H), np.ascontiguousarray(y),
+                           np.ascontiguousarray(Rk), dm, ll)
             self.m = md.project(kin.wrap_state(self.m + dm))
-            return self._reweight(ll)
+            return ll
         PHt = self.P @ np.swapaxes(H, 1, 2)                 # (N, 6, m)
         S = H @ PHt
         S[:, range(len(Rk)), range(len(Rk))] += Rk
         S = 0.5 * (S + np.swapaxes(S, 1, 2))
         C = np.linalg.cholesky(S)
-        y = z[ok] - hp
         K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)   # P H^T S^-1
         self.m = md.project(kin.wrap_state(self.m + np.einsum("nij,nj->ni", K, y)))
         A = np.eye(6) - K @ H
         P = A @ self.P @ np.swapaxes(A, 1, 2) + (K * Rk) @ np.swapaxes(K, 1, 2)
         self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
         v = np.linalg.solve(C, y[..., None])[..., 0]
-        ll = -0.5 * np.sum(v * v, axis=1) - np.sum(np.log(np.diagonal(C, axis1=1, axis2=2)), axis=1) \
+        return -0.5 * np.sum(v * v, axis=1) - np.sum(np.log(np.diagonal(C, axis1=1, axis2=2)), axis=1) \
             - 0.5 * len(Rk) * LOG2PI
-        return self._reweight(ll)
 
     def _reweight(self, ll) -> float:
         """w_i <- w_i exp(ll_i), normalised; returns the log of the sum before normalising."""

@@ -20,6 +20,10 @@ about a trajectory xbar_t, h(x) ~ h(xbar_t) + H_t (x - xbar_t) -- exact when h i
 
     J(x_0:T) = 1/2 |x_0 - m_0|^2_{P_0^-1} + 1/2 sum_t |x_t - F x_{t-1}|^2_{Q^-1}
              + 1/2 sum_t |z_t - h(x_t)|^2_{R^-1} + 1/2 sum_t |dist(x_t, C)|^2 / s_C
+             [+ 1/2 sum_t sum_{k in phi1, phi2} wrap(x_t,k - mu_k)^2 / sd_k^2]
+
+(the last term only for a model with a posture prior, :mod:`limbkin.model.posture`: one
+pseudo-observation x_t,k = mu_k of variance sd_k^2 per angle and sample)
 
 Each iteration relinearises h about the current trajectory and runs the RTS smoother; a
 Levenberg-Marquardt term (pseudo-observations x_t = xbar_t of variance 1/lambda,
@@ -41,6 +45,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..model import kinematics as kin
 from ..model.limb import LimbModel
 
 BOUND_VARIANCE = 1e-6
@@ -112,7 +117,9 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
 
     Returns (means (T, 6), covariances (T, 6, 6), log p(Z) of the linearised model).
     ``damping`` > 0 adds the Levenberg-Marquardt pseudo-observations x_t = xbar_t of
-    variance 1 / damping; components of xbar outside C add the bound penalty.
+    variance 1 / damping; components of xbar outside C add the bound penalty; a model's
+    posture prior adds phi_t = mu (wrapped to within pi of xbar) of variance sd^2.  Several
+    pseudo-observations of one component enter as one, their precision-weighted mean.
     ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand.
     """
     time, Z = np.asarray(time, float), np.asarray(Z, float)
@@ -124,11 +131,18 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
     lo, hi = model.lower_bound, model.upper_bound
     C = np.clip(xbar, lo, hi)
     cv = np.where((xbar < lo) | (xbar > hi), BOUND_VARIANCE, np.inf)
-    if damping > 0:   # both terms: combine the two pseudo-observations into one
-        both = np.isfinite(cv)
-        w_b, w_d = np.where(both, 1.0 / BOUND_VARIANCE, 0.0), damping
-        C = (w_b * C + w_d * xbar) / (w_b + w_d)
-        cv = 1.0 / (w_b + w_d) * np.ones_like(cv)
+    if damping > 0 or model.posture is not None:
+        # several pseudo-observations of one component: their precision-weighted combination
+        w_b = np.where(np.isfinite(cv), 1.0 / BOUND_VARIANCE, 0.0)
+        acc, W = w_b * C, w_b.copy()
+        if damping > 0:
+            acc, W = acc + damping * xbar, W + damping
+        if model.posture is not None:   # phi_t = mu, residual wrapped about xbar
+            mu, prec = model.posture.state_terms()
+            near = xbar + kin.wrap_angle(mu - xbar) * (prec > 0)
+            acc, W = acc + prec * near, W + prec
+        C = np.where(W > 0, acc / np.where(W > 0, W, 1.0), xbar)
+        cv = np.where(W > 0, 1.0 / np.where(W > 0, W, 1.0), np.inf)
     ms, Ps, mf = np.empty((T, 6)), np.empty((T, 6, 6)), np.empty((T, 6))
     Qd = np.broadcast_to(model.Q_diag if q is None else q, (T, 6)).copy()
     F = model.F_steps(time) if F is None else F
@@ -148,6 +162,8 @@ def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
     e = X[0] - m0
     J += 0.5 * float(e @ np.linalg.solve(P0, e))
     v = np.maximum(model.lower_bound - X, 0.0) + np.maximum(X - model.upper_bound, 0.0)
+    if model.posture is not None:
+        J += model.posture.cost(X)
     return J + 0.5 * float(np.sum(v**2)) / BOUND_VARIANCE
 
 

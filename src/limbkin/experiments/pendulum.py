@@ -14,7 +14,9 @@ bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2
 start from the default prior (no ground truth; the chain hangs at rest at the start).
 Rows ``rbpf+fitted``, ``rbpf-smoother+fitted`` and ``map-smoother+fitted`` (beyond the paper) use jump-Markov
 transition regimes fitted to the first trial's reference, like the geometry, and sd factors
-fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).
+fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).  Rows ``...+posture`` add a
+posture prior fitted to the same reference (:func:`limbkin.model.fit_posture`: the angles'
+circular mean and sd), which the RBPF's updates and the offline methods' MAP fits use, and their own sd factors.
 """
 from __future__ import annotations
 
@@ -29,7 +31,7 @@ from ..estimators import PARTICLE_METHODS, estimate
 from ..io.raw import RawFormat, SensorMapping, read_raw
 from ..io.resample import uniform_grid
 from ..metrics import evaluate
-from ..model import LimbModel, Sensor, fit_regimes, with_regimes
+from ..model import LimbModel, Sensor, fit_posture, fit_regimes, with_posture, with_regimes
 from ..model.regimes import SD_SCALE_METHODS
 from ..model.kinematics import STATE_NAMES
 from ..reference import angles_from_quaternions, kinematics, quaternions_on_grid
@@ -91,7 +93,8 @@ def trial_data(folder, test, trial, config):
 
 
 PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
-NEW_METHODS = ("rbpf+fitted", "rbpf-smoother+fitted", "map-smoother+fitted")
+NEW_METHODS = ("rbpf+fitted", "rbpf-smoother+fitted", "map-smoother+fitted",
+               "rbpf+posture", "rbpf-smoother+posture", "map-smoother+posture")
 
 
 def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("DA", "IAG", "IA"),
@@ -101,6 +104,8 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
     ``METHOD+fitted`` runs METHOD with jump-Markov regimes (k = 3) fitted by
     :func:`limbkin.model.fit_regimes` to the first trial's reference (the calibration trial);
     the RBPF methods' sd factors are fitted on that trial too (:func:`calibrate_sd`).
+    ``METHOD+posture``: the same regimes plus the posture prior of that trial's reference
+    (:func:`limbkin.model.fit_posture`), with sd factors fitted for that model.
     ``particles`` applies to the point-particle filters; the RBPF methods use their default.
     """
     results = {}
@@ -111,12 +116,15 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
         cmodel = replace(cal.model, name=model.name)
         shifted = np.column_stack([np.interp(grid - cal.offset_s, grid, truth[:, k], left=np.nan,
                                              right=np.nan) for k in range(6)])
-        fitted = with_regimes(cmodel, fit_regimes([(grid, shifted)], 3, name="pendulum"))
-        sd_methods = tuple(m.partition("+")[0] for m in methods if m.endswith("+fitted")
-                           and m.partition("+")[0] in SD_SCALE_METHODS)
-        if sd_methods:   # the RBPF methods' sd factors, from the same calibration trial
-            fitted = calibrate_sd(fitted, [(grid, apply_tilts(Z, cmodel, cal.tilts), shifted)],
-                                  sd_methods, seed=seed)
+        regimes = fit_regimes([(grid, shifted)], 3, name="pendulum")
+        variants = {"fitted": with_regimes(cmodel, regimes),
+                    "posture": with_posture(with_regimes(cmodel, regimes), fit_posture([(grid, shifted)]))}
+        for v in variants:   # the RBPF methods' sd factors, from the same calibration trial
+            sd_methods = tuple(m.partition("+")[0] for m in methods if m.endswith("+" + v)
+                               and m.partition("+")[0] in SD_SCALE_METHODS)
+            if sd_methods:
+                variants[v] = calibrate_sd(variants[v], [(grid, apply_tilts(Z, cmodel, cal.tilts), shifted)],
+                                           sd_methods, seed=seed)
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
             _, g, Zt, Xt = first if (test, trial) == TRIALS[0] else trial_data(folder, test, trial, cfg)
@@ -126,7 +134,7 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
                                   for k in range(6)])
             for meth in methods:
                 name, _, variant = meth.partition("+")
-                res = estimate(name, fitted if variant == "fitted" else cmodel, g, Zt,
+                res = estimate(name, variants.get(variant, cmodel), g, Zt,
                                n_particles=particles if name in PARTICLE_METHODS else None, seed=seed)
                 results[cfg][meth].append(evaluate(res.mean, Xs, res.sd))
                 if progress:

@@ -85,6 +85,8 @@ class LimbModel:
         particle filters then draw each particle's regimes, and ``q`` should be the
         regimes' moment-matched variances (:func:`limbkin.model.with_regimes` sets both)
     lower, upper : bounds b and c of C (eq. 9)
+    posture : optional :class:`~limbkin.model.posture.Posture` (a prior on where the angles
+        usually are; used by the MAP fits of the offline methods, see that module)
     gravity : norm of g (m/s^2)
     name : a label (preset name or file)
     """
@@ -97,6 +99,7 @@ class LimbModel:
     gravity: float = kin.GRAVITY
     name: str = "custom"
     regimes: object = None   # limbkin.model.regimes.Regimes: jump-Markov transition noise
+    posture: object = None   # limbkin.model.posture.Posture: prior on the angles (offline MAP fits)
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     # ---- construction -------------------------------------------------------------
@@ -265,7 +268,7 @@ class LimbModel:
 
 
 # ---- TOML -----------------------------------------------------------------------------
-_TOP_KEYS = {"upper_length", "gravity", "sensors", "bounds", "transition",
+_TOP_KEYS = {"upper_length", "gravity", "sensors", "bounds", "transition", "posture",
              "recording"}  # [recording] and the sensors' mapping keys: see limbkin.io.raw
 _SENSOR_KEYS = {"name", "type", "segment", "distance", "noise_var",
                 "columns", "signs", "unit", "tilt"}
@@ -379,6 +382,10 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         else:
             q = _vec(t["q"], f"{source}: transition.q", sizes=(3, 6), positive=True)
             kw["q"] = q * 2 if len(q) == 3 else q
+    if "posture" in doc:
+        from .posture import from_dict as posture_from_dict
+
+        kw["posture"] = posture_from_dict(doc["posture"], f"{source}: posture")
     try:
         return LimbModel(sensors=tuple(sensors), upper_length=L, gravity=g, name=source, **kw)
     except InputError as e:
