@@ -175,6 +175,8 @@ def test_calibrate_fit_posture_writes_a_prior_the_estimators_read(tmp_path):
     assert LimbModel.load(out).posture is not None
     assert main(["estimate", str(rec), "--layout", str(out), "--method", "map-smoother",
                  "--particles", "16", "-o", str(est)]) == 0
+    p = run("estimate", rec, "--layout", out, "--method", "ekf", "-o", est)
+    assert p.returncode == 0 and "ekf does not use the layout's posture prior" in p.stderr
     p = run("calibrate", rec, "--layout", "I2A", "--fit-posture", "-o", out)
     assert p.returncode == 2 and "--fit-posture needs --reference" in p.stderr and "Traceback" not in p.stderr
 

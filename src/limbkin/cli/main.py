@@ -361,6 +361,17 @@ def _with_transition(model, transition):
     return with_regimes(model, BUILTIN[transition])
 
 
+#: the methods that use a layout's posture prior (limbkin.model.posture)
+POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother")
+
+
+def _note_unused_posture(model, method):
+    """One line on stderr when the layout carries a posture prior the method ignores."""
+    if model.posture is not None and method.lower() not in POSTURE_METHODS:
+        print(f"limbkin: note: {method} does not use the layout's posture prior "
+              f"(only {', '.join(POSTURE_METHODS)} do)", file=sys.stderr)
+
+
 def run_estimate(recording, layout, method, particles, seed, out, init_from=None,
                  transition="layout", **opts):
     from ..estimators import estimate
@@ -368,6 +379,7 @@ def run_estimate(recording, layout, method, particles, seed, out, init_from=None
 
     model, (t, Z) = load_recording(recording, layout)
     model = _with_transition(model, transition)
+    _note_unused_posture(model, method)
     x0 = read_initial_state(init_from) if init_from else None
     res = estimate(method, model, t, Z, n_particles=particles, seed=seed, x0=x0,
                    progress=_progress(len(t), method), **opts)
@@ -468,6 +480,7 @@ def cmd_batch(a):
     from ..model import LimbModel
 
     model = _with_transition(LimbModel.load(a.layout), a.transition)
+    _note_unused_posture(model, a.method)
     outdir = Path(a.outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     names = [Path(r).stem for r in a.recordings]

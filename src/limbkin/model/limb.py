@@ -264,6 +264,10 @@ class LimbModel:
         for s in self.sensors:
             where = f"{s.segment}, {s.distance:g} m from its joint" if s.kind == "accelerometer" else s.segment
             lines.append(f"  {s.name}: {s.kind} on {where}, noise var {s.noise_var:g}")
+        if self.posture is not None:
+            p = self.posture
+            lines.append(f"  posture prior: phi1 {p.mean[0]:.3f} +- {p.sd[0]:.3f} rad, "
+                         f"phi2 {p.mean[1]:.3f} +- {p.sd[1]:.3f} rad")
         return "\n".join(lines)
 
 
