@@ -340,8 +340,8 @@ class RBPF(OnlineFilter):
             H[:, 0, ang[0]] = H[:, 1, ang[1]] = 1.0
             y = kin.wrap_angle(mu[ang] - self.m[:, ang])
             lp = self._reweight(self._ekf_update(H, y, 1.0 / prec[ang]))
-            if lp == -np.inf:   # nothing left to weigh: the data's outcome stands
-                return -np.inf
+            if lp == -np.inf:   # the prior's update failed for every particle: flag the sample
+                return -np.inf      # (collapsed), as when no particle explains z
         return ll
 
     def _ekf_update(self, H, y, Rk):
