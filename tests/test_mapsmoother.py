@@ -9,15 +9,13 @@ margin over C-ERPF and the RBPF smoother must exceed the seed-to-seed spread.
 import numpy as np
 import pytest
 
-from limbkin.estimators import MAPSmoother, estimate
+from limbkin.estimators import MAPSmoother
 from limbkin.estimators.mapsmoother import combine_minima
 from limbkin.estimators.smoothing import neutral_split_start
-from limbkin.metrics import errors, evaluate
-from limbkin.model import LimbModel, with_regimes
-from limbkin.model.regimes import HUMAN
-from limbkin.simulate import simulate
+from limbkin.model import LimbModel
 
 from test_linear_gaussian import X0, gyro_model, simulate_linear
+from test_rbpf import split_runs
 from test_smoothing import loose_box, textbook_rts
 
 
@@ -73,28 +71,15 @@ def test_map_smoother_resolves_the_sinusoidal_split():
     +-2 sd bands (factors fitted on other seeds) hold the angles 60-80 % / 88-99 % of the
     time pooled over the runs (the issue's 90-98 % for +-2 sd, widened for the error of
     five correlated 50 s runs)."""
-    model = LimbModel.preset("I2A")
-    human = with_regimes(model, HUMAN)
-    scores = {k: [] for k in ("c-erpf", "rbpf-smoother", "map-smoother")}
-    rates, ratios = [], []
-    for seed in (21, 22, 23, 24, 25):
-        rec = simulate(model, 50.0, 50.0, seed=seed, motion="sinusoidal")
-        for meth in scores:
-            res = estimate(meth, model if meth == "c-erpf" else human, rec.time, rec.Z,
-                           seed=seed, x0=rec.truth[0])
-            e = evaluate(res.mean, rec.truth, res.sd)
-            scores[meth].append([e["score"]["phi1"], e["score"]["phi2"]])
-            if meth == "map-smoother":
-                rates.append([e["score"][k] for k in ("omega1", "alpha1", "omega2", "alpha2")])
-                ratios.append(np.abs(errors(res.mean, rec.truth)[:, [0, 3]]) / res.sd[:, [0, 3]])
-    s = np.array(scores["map-smoother"])
+    runs = split_runs(("c-erpf", "rbpf-smoother", "map-smoother"), (21, 22, 23, 24, 25),
+                      "sinusoidal", 50.0)
+    s, rates, r = runs["map-smoother"]
     for base in ("c-erpf", "rbpf-smoother"):
-        b = np.array(scores[base])
+        b = runs[base][0]
         spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
         assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (base, s.mean(0), b.mean(0))
     assert np.all(s.mean(axis=0) <= 0.10), s
-    assert np.all(np.array(rates).mean(axis=0) <= 0.05), rates
-    r = np.concatenate(ratios)
+    assert np.all(rates.mean(axis=0) <= 0.05), rates
     c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
     assert np.all((c1 >= 0.60) & (c1 <= 0.80)), c1
     assert np.all((c2 >= 0.88) & (c2 <= 0.99)), c2

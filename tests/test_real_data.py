@@ -89,7 +89,7 @@ def test_pendulum_posture_prior_resolves_the_split_where_c_erpf_does_not():
     0.21 / 0.09 over the nine trials); without the prior it does not."""
     from dataclasses import replace
 
-    from limbkin.calibration import apply_tilts, calibrate_with_reference
+    from limbkin.calibration import apply_tilts, calibrate_with_reference, reference_at
     from limbkin.estimators import estimate
     from limbkin.experiments.pendulum import TRIALS, trial_data
     from limbkin.metrics import evaluate
@@ -98,14 +98,13 @@ def test_pendulum_posture_prior_resolves_the_split_where_c_erpf_does_not():
     model, grid, Z, truth = trial_data(PENDULUM, *TRIALS[0], "IA")
     cal = calibrate_with_reference(model, grid, Z, truth, sync_max_s=0.3)
     cm = replace(cal.model, name=model.name)
-    ref = np.column_stack([np.interp(grid - cal.offset_s, grid, truth[:, k], left=np.nan, right=np.nan)
-                           for k in range(6)])
+    ref = reference_at(grid, grid, truth, cal.offset_s)
     fitted = with_regimes(cm, fit_regimes([(grid, ref)], 3))
     posture = with_posture(fitted, fit_posture([(grid, ref)]))
     _, g, Zt, Xt = trial_data(PENDULUM, "04", 2, "IA")
     Zt = apply_tilts(Zt, cm, cal.tilts)
     off = calibrate_with_reference(cm, g, Zt, Xt, sync_max_s=0.3).offset_s
-    Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan) for k in range(6)])
+    Xs = reference_at(g, g, Xt, off)
     score = {}
     for name, meth, mdl in (("c-erpf", "c-erpf", cm), ("plain", "map-smoother", fitted),
                             ("posture", "map-smoother", posture)):

@@ -69,10 +69,14 @@ def apply_tilts(Z, model: LimbModel, tilts: dict):
     return Z
 
 
-def _shift(X, t, off):
-    if off == 0.0:
-        return X
-    return np.column_stack([np.interp(t - off, t, X[:, k], left=np.nan, right=np.nan) for k in range(6)])
+def reference_at(t, tr, Xr, offset: float = 0.0):
+    """Samples ``Xr`` (T_r, k) taken at times ``tr`` -- a reference's states, or any channels --
+    at the times ``t - offset``: linear interpolation per column, NaN outside ``tr`` (a
+    reference shifted by the time offset a calibration found, or moved onto a recording's
+    time stamps)."""
+    t = np.asarray(t, float)
+    return np.column_stack([np.interp(t - offset, tr, Xr[:, k], left=np.nan, right=np.nan)
+                            for k in range(Xr.shape[1])])
 
 
 def calibrate_with_reference(model: LimbModel, t, Z, X, sync_max_s: float = 0.0) -> Calibration:
@@ -90,7 +94,7 @@ def calibrate_with_reference(model: LimbModel, t, Z, X, sync_max_s: float = 0.0)
         pred = np.hypot(pred_all[:, col], pred_all[:, col + 1])
         pred[~np.all(np.isfinite(X), axis=1)] = np.nan
         offset, _ = time_offset(pred, meas, rate, sync_max_s)
-        X = _shift(X, t, offset)
+        X = X if offset == 0.0 else reference_at(t, t, X, offset)
     ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Z), axis=1)
     if ok.sum() < 20:
         raise InputError("calibration: fewer than 20 samples where the recording and the reference "

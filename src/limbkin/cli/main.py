@@ -246,8 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     cb.add_argument("--fit-q", action="store_true", help="with --reference: also set the transition "
                     "variances q to their maximum-likelihood values on the reference trajectory")
     cb.add_argument("--fit-posture", action="store_true", help="with --reference: also write a "
-                    "posture prior (the reference angles' circular mean and sd; used by the offline "
-                    "methods' MAP fits, limbkin.model.posture)")
+                    "posture prior (the reference angles' circular mean and sd; used by rbpf, "
+                    "rbpf-smoother and map-smoother, limbkin.model.posture)")
     cb.add_argument("-o", "--output", required=True, help="calibrated layout .toml to write")
 
     pe = sub.add_parser("pendulum", help="results on the RepoIMU pendulum (Tests 03-05), Table 7/8 layout",
@@ -361,12 +361,10 @@ def _with_transition(model, transition):
     return with_regimes(model, BUILTIN[transition])
 
 
-#: the methods that use a layout's posture prior (limbkin.model.posture)
-POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother")
-
-
 def _note_unused_posture(model, method):
     """One line on stderr when the layout carries a posture prior the method ignores."""
+    from ..estimators import POSTURE_METHODS
+
     if model.posture is not None and method.lower() not in POSTURE_METHODS:
         print(f"limbkin: note: {method} does not use the layout's posture prior "
               f"(only {', '.join(POSTURE_METHODS)} do)", file=sys.stderr)
@@ -593,38 +591,30 @@ def cmd_calibrate(a):
 
     import numpy as np
 
-    from ..calibration import calibrate_at_rest, calibrate_with_reference, layout_toml
+    from dataclasses import replace
+
+    from ..calibration import calibrate_at_rest, calibrate_with_reference, layout_toml, reference_at
     from ..errors import InputError
     from ..io import read_states
 
     model, (t, Z) = load_recording(a.recording, a.layout)
     if a.reference:
         tr, Xr, _ = read_states(a.reference)
-        X = np.column_stack([np.interp(t, tr, Xr[:, k], left=np.nan, right=np.nan) for k in range(6)])
-        cal = calibrate_with_reference(model, t, Z, X, sync_max_s=a.sync)
+        cal = calibrate_with_reference(model, t, Z, reference_at(t, tr, Xr), sync_max_s=a.sync)
+        Xs = reference_at(t, tr, Xr, cal.offset_s)   # the reference shifted by the offset found
         if a.reference_out:
             from ..io import write_truth
 
-            Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
-                                  for k in range(6)])
             write_truth(a.reference_out, t, Xs)
         if a.fit_q:
-            from dataclasses import replace
-
             from ..model import fit_transition_q, with_q
 
-            Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
-                                  for k in range(6)])
             q = fit_transition_q([(t, Xs)])
             cal = replace(cal, model=with_q(cal.model, q))
             print("transition q (ML on the reference): " + ", ".join(f"{v:.3g}" for v in q))
         if a.fit_posture:
-            from dataclasses import replace
-
             from ..model import fit_posture, with_posture
 
-            Xs = np.column_stack([np.interp(t - cal.offset_s, tr, Xr[:, k], left=np.nan, right=np.nan)
-                                  for k in range(6)])
             post = fit_posture([(t, Xs)])
             cal = replace(cal, model=with_posture(cal.model, post))
             print(f"posture prior (reference): phi1 {post.mean[0]:.3f} +- {post.sd[0]:.3f} rad, "

@@ -18,7 +18,7 @@ rbpf-      *offline*: RBPF forward pass, then the iterated extended Kalman  beyo
 smoother   smoother along the heaviest lineages' regime paths
 map-       *offline*: the RBPF smoother, then the MAP trajectory under the   beyond
 smoother   movement Q searched from several upper-arm/elbow splits; the
-           distinct minima weighted by their evidence (best on I2A)
+           distinct minima weighted by exp(-J) (best on I2A)
 ========== ============================================================== =============
 
 ``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
@@ -42,6 +42,7 @@ OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
 DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
+POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother")   # use a model's posture prior
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
                     "threads", "calibrated_sd"}
 
@@ -121,6 +122,6 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     return filter(flt, time, Z, progress)
 
 
-__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "estimate", "RBPF", "RBPFSmoother", "MAPSmoother",
+__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "POSTURE_METHODS", "estimate", "RBPF", "RBPFSmoother", "MAPSmoother",
            "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

@@ -277,6 +277,14 @@ class RBPF(OnlineFilter):
         self.sd_scale = _sd_scale(model, "rbpf") if calibrated_sd else None
         self.history = history
         self.ancestors, self.regime_paths = [], []   # per step, when history is on
+        self._posture = None   # the posture prior's update: (H (N, 2, 6), angle indices, mu, sd^2)
+        if model.posture is not None:
+            from ..model.posture import ANGLES
+
+            mu, prec = model.posture.state_terms()
+            H = np.zeros((self.N, 2, 6))
+            H[:, [0, 1], ANGLES] = 1.0
+            self._posture = (H, ANGLES, mu[ANGLES], 1.0 / prec[ANGLES])
         self.m = self.P = self.logw = self.R = None
 
     @property
@@ -333,13 +341,9 @@ class RBPF(OnlineFilter):
         if ok.any():
             H = md.jacobian(self.m)[:, ok]
             ll = self._reweight(self._ekf_update(H, z[ok] - md.h(self.m)[:, ok], md.R_diag[ok]))
-        if md.posture is not None:
-            mu, prec = md.posture.state_terms()
-            ang = list(kin.ANGLE_INDICES)
-            H = np.zeros((self.N, 2, 6))
-            H[:, 0, ang[0]] = H[:, 1, ang[1]] = 1.0
-            y = kin.wrap_angle(mu[ang] - self.m[:, ang])
-            lp = self._reweight(self._ekf_update(H, y, 1.0 / prec[ang]))
+        if self._posture is not None:
+            H, ang, mu, var = self._posture
+            lp = self._reweight(self._ekf_update(H, kin.wrap_angle(mu - self.m[:, ang]), var))
             if lp == -np.inf:   # the prior's update failed for every particle: flag the sample
                 return -np.inf      # (collapsed), as when no particle explains z
         return ll

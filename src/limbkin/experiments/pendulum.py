@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration import apply_tilts, calibrate_sd, calibrate_with_reference
+from ..calibration import apply_tilts, calibrate_sd, calibrate_with_reference, reference_at
 from ..errors import InputError
 from ..estimators import PARTICLE_METHODS, estimate
 from ..io.raw import RawFormat, SensorMapping, read_raw
@@ -114,24 +114,22 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
         model, grid, Z, truth = first
         cal = calibrate_with_reference(model, grid, Z, truth, sync_max_s=0.3)
         cmodel = replace(cal.model, name=model.name)
-        shifted = np.column_stack([np.interp(grid - cal.offset_s, grid, truth[:, k], left=np.nan,
-                                             right=np.nan) for k in range(6)])
+        shifted = reference_at(grid, grid, truth, cal.offset_s)
         regimes = fit_regimes([(grid, shifted)], 3, name="pendulum")
         variants = {"fitted": with_regimes(cmodel, regimes),
                     "posture": with_posture(with_regimes(cmodel, regimes), fit_posture([(grid, shifted)]))}
+        training = [(grid, apply_tilts(Z, cmodel, cal.tilts), shifted)]
         for v in variants:   # the RBPF methods' sd factors, from the same calibration trial
             sd_methods = tuple(m.partition("+")[0] for m in methods if m.endswith("+" + v)
                                and m.partition("+")[0] in SD_SCALE_METHODS)
             if sd_methods:
-                variants[v] = calibrate_sd(variants[v], [(grid, apply_tilts(Z, cmodel, cal.tilts), shifted)],
-                                           sd_methods, seed=seed)
+                variants[v] = calibrate_sd(variants[v], training, sd_methods, seed=seed)
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
             _, g, Zt, Xt = first if (test, trial) == TRIALS[0] else trial_data(folder, test, trial, cfg)
             Zt = apply_tilts(Zt, cmodel, cal.tilts)
             off = calibrate_with_reference(cmodel, g, Zt, Xt, sync_max_s=0.3).offset_s
-            Xs = np.column_stack([np.interp(g - off, g, Xt[:, k], left=np.nan, right=np.nan)
-                                  for k in range(6)])
+            Xs = reference_at(g, g, Xt, off)
             for meth in methods:
                 name, _, variant = meth.partition("+")
                 res = estimate(name, variants.get(variant, cmodel), g, Zt,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calibration import apply_tilts, calibrate_with_reference
+from ..calibration import apply_tilts, calibrate_with_reference, reference_at
 from ..errors import InputError
 from ..estimators import filter, make_filter
 from ..io.raw import G0
@@ -35,10 +35,6 @@ RATE = 50.0
 SENSORS = {"upper": "rightUpperArm", "forearm": "rightForeArm"}
 
 
-def _on_grid(t, V, grid):
-    return np.column_stack([np.interp(grid, t, V[:, k], left=np.nan, right=np.nan) for k in range(V.shape[1])])
-
-
 def load(folder):
     folder = Path(folder)
     omc = next(folder.glob("*tracksys-omc_motion.tsv"))
@@ -48,7 +44,7 @@ def load(folder):
     p1, p2, info = angles_from_markers(*(marker(dm, n, omc) for n in ("rSho", "rElbl", "rWrr")))
     grid = np.arange(0.0, ti[-1], 1.0 / RATE)
     ref = kinematics(angles_on_grid(tm, p1, grid), angles_on_grid(tm, p2, grid), RATE)
-    acc = {seg: _on_grid(ti, di[[f"{name}_ACC_{a}" for a in "xyz"]].to_numpy(float) * G0, grid)
+    acc = {seg: reference_at(grid, ti, di[[f"{name}_ACC_{a}" for a in "xyz"]].to_numpy(float) * G0)
            for seg, name in SENSORS.items()}
     return grid, ref, acc
 
@@ -85,14 +81,12 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), seed
         Z = np.column_stack(cols)
         # the systems' offset: the forearm's (its fit is the tighter), refined within +-0.1 s
         off0 = axes["forearm"][2].offset_s
-        ref0 = np.column_stack([np.interp(grid - off0, grid, ref[:, k], left=np.nan, right=np.nan)
-                                for k in range(6)])
+        ref0 = reference_at(grid, grid, ref, off0)
         cal = calibrate_with_reference(model, grid, Z, ref0, sync_max_s=0.1)
         cal = replace(cal, offset_s=cal.offset_s + off0)
         # rotate by the fitted tilts (two channels per accelerometer), shift the reference
         Z = apply_tilts(Z, model, cal.tilts)
-        X = np.column_stack([np.interp(grid - cal.offset_s, grid, ref[:, k], left=np.nan, right=np.nan)
-                             for k in range(6)])
+        X = reference_at(grid, grid, ref, cal.offset_s)
         cm = replace(cal.model, name=model.name)
         out[cfg] = {"calibration": cal.report()}
         for meth in methods:

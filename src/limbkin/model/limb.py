@@ -86,7 +86,7 @@ class LimbModel:
         regimes' moment-matched variances (:func:`limbkin.model.with_regimes` sets both)
     lower, upper : bounds b and c of C (eq. 9)
     posture : optional :class:`~limbkin.model.posture.Posture` (a prior on where the angles
-        usually are; used by the MAP fits of the offline methods, see that module)
+        usually are; used by the RBPF and the offline methods' MAP fits, see that module)
     gravity : norm of g (m/s^2)
     name : a label (preset name or file)
     """
@@ -99,7 +99,7 @@ class LimbModel:
     gravity: float = kin.GRAVITY
     name: str = "custom"
     regimes: object = None   # limbkin.model.regimes.Regimes: jump-Markov transition noise
-    posture: object = None   # limbkin.model.posture.Posture: prior on the angles (offline MAP fits)
+    posture: object = None   # limbkin.model.posture.Posture: prior on the angles
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     # ---- construction -------------------------------------------------------------

@@ -33,6 +33,8 @@ import numpy as np
 from ..errors import InputError
 from . import kinematics as kin
 
+ANGLES = list(kin.ANGLE_INDICES)   # the state components the prior is on (phi1, phi2)
+
 
 @dataclass(frozen=True)
 class Posture:
@@ -56,18 +58,13 @@ class Posture:
         """(mu (6,), precision (6,)): the prior's mean and 1 / sd^2 on the angle components
         (indices 0 and 3), precision 0 elsewhere."""
         mu, prec = np.zeros(6), np.zeros(6)
-        for k, i in enumerate(kin.ANGLE_INDICES):
-            mu[i], prec[i] = self.mean[k], 1.0 / self.sd[k] ** 2
+        mu[ANGLES], prec[ANGLES] = self.mean, 1.0 / np.square(self.sd)
         return mu, prec
 
     def cost(self, X) -> float:
         """1/2 sum_t sum_angles wrap(x - mu)^2 / sd^2 over a trajectory X (T, 6)."""
-        mu, prec = self.state_terms()
-        d = kin.wrap_angle(np.asarray(X, float)[:, list(kin.ANGLE_INDICES)] - mu[list(kin.ANGLE_INDICES)])
-        return 0.5 * float(np.sum(d**2 * prec[list(kin.ANGLE_INDICES)]))
-
-    def to_dict(self) -> dict:
-        return {"mean": list(self.mean), "sd": list(self.sd)}
+        d = kin.wrap_angle(np.asarray(X, float)[:, ANGLES] - np.asarray(self.mean))
+        return 0.5 * float(np.sum(d**2 * (1.0 / np.square(self.sd))))
 
 
 def fit_posture(recordings, name: str = "fitted") -> Posture:
@@ -79,7 +76,7 @@ def fit_posture(recordings, name: str = "fitted") -> Posture:
         X = np.asarray(X, float)
         if X.ndim != 2 or X.shape[1] != 6:
             raise InputError(f"posture reference {k}: expected a (T, 6) state array, got {X.shape}")
-        cols.append(X[:, list(kin.ANGLE_INDICES)])
+        cols.append(X[:, ANGLES])
     A = np.concatenate(cols) if cols else np.empty((0, 2))
     A = A[np.all(np.isfinite(A), axis=1)]
     if len(A) < 2:
