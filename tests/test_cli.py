@@ -100,7 +100,8 @@ def test_batch_command_matches_estimate(tmp_path):
 def test_bench_prints_the_figures():
     p = run("bench", "--quick")
     assert p.returncode == 0, p.stderr
-    for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF"):
+    for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF",
+                "roofline", "multiply-adds/s"):
         assert key in p.stdout
 
 

@@ -103,3 +103,24 @@ def test_particle_counts_that_are_not_block_multiples(n):
     a = filter(make_filter("c-erpf", m, n_particles=n, seed=2, backend="numpy"), rec.time[:6], rec.Z[:6])
     b = filter(make_filter("c-erpf", m, n_particles=n, seed=2), rec.time[:6], rec.Z[:6])
     np.testing.assert_allclose(b.mean, a.mean, rtol=1e-9, atol=1e-9)
+
+
+def test_operator_count_of_straight_line_code():
+    from limbkin.estimators.codegen import count_operators
+
+    assert count_operators(["x = a * b + c"]) == 2
+    assert count_operators(["y = -1.0 * (a - b) / 2e-3"]) == 3      # unary minus, exponent: no
+    assert count_operators(["z = a if b > 0 else c", "w = f(a, -b)"]) == 1
+    assert count_operators(["return s * t, u | v", "# a * b", "def f(a, b):"]) == 2
+
+
+def test_loop_arithmetic_counts_what_one_more_gyroscope_adds():
+    """A gyroscope on the upper arm adds, per particle: e = w (z - p1) (2), the c11 term
+    w H H and its sum (3), the b1 term H e and its sum (2), r = z - x1 (1), the
+    log-likelihood term w r r and its sum (3): 11 operations, no call."""
+    from limbkin.estimators.codegen import loop_arithmetic
+
+    base = LimbModel.preset("I2A").structure
+    a, b = loop_arithmetic(base), loop_arithmetic(tuple(base) + ((1, 1),))
+    assert b["ops"] - a["ops"] == 11
+    assert (a["sincos"], a["wrap"], a["sqrt"]) == (b["sincos"], b["wrap"], b["sqrt"]) == (4, 6, 6)

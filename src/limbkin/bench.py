@@ -12,13 +12,20 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
    worker processes);
 3. the online step at 3000 particles: median and 99th percentile of the time to feed one
    sample;
-4. EKF samples per second.
+4. EKF samples per second;
+5. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
+   the time C-ERPF's per-particle propagation takes (:func:`propagation_ns`) in units of
+   that rate, and the arithmetic its generated loop asks for
+   (:func:`limbkin.estimators.codegen.loop_arithmetic`), with the time its 6 square roots
+   and 6 reciprocals (the Cholesky's) take alone (:func:`roots_ns`) -- how close the
+   kernel runs to what the core can do.
 
 Timings exclude compilation (every path is warmed up first).  The NumPy reference's
 batched 6 x 6 LAPACK calls run one matrix at a time, single-threaded.
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 import tracemalloc
@@ -26,6 +33,8 @@ import tracemalloc
 import numpy as np
 
 from .estimators import filter, make_filter
+from .estimators.codegen import loop_arithmetic
+from .estimators.fastmath import njit
 from .model import LimbModel
 from .simulate import simulate
 
@@ -105,6 +114,88 @@ def compare_backends(model, rec, n, budget_s, rounds=3, method="c-erpf"):
             (min(ratios), max(ratios)))
 
 
+@njit
+def _multiply_add_chains(x, out, reps):
+    """8 independent chains of 16 dependent multiply-adds per element, vectorised across
+    elements: 128 multiply-adds per element and pass, nothing else in the loop."""
+    n = x.shape[0]
+    for _ in range(reps):
+        for i in range(n):
+            v = x[i]
+            a0, a1, a2, a3 = v, v + 1.0, v + 2.0, v + 3.0
+            a4, a5, a6, a7 = v + 4.0, v + 5.0, v + 6.0, v + 7.0
+            for _k in range(16):
+                a0 = a0 * 0.999 + 0.001
+                a1 = a1 * 0.999 + 0.001
+                a2 = a2 * 0.999 + 0.001
+                a3 = a3 * 0.999 + 0.001
+                a4 = a4 * 0.999 + 0.001
+                a5 = a5 * 0.999 + 0.001
+                a6 = a6 * 0.999 + 0.001
+                a7 = a7 * 0.999 + 0.001
+            out[i] = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
+
+
+@njit
+def _roots_and_reciprocals(x, out, reps):
+    """6 independent square roots and 6 reciprocals per element (what one particle's 6 x 6
+    Cholesky needs), vectorised across elements."""
+    n = x.shape[0]
+    for _ in range(reps):
+        for i in range(n):
+            v = x[i]
+            s = 0.0
+            for k in range(6):
+                s += 1.0 / (math.sqrt(v + 1.0 + k) + 0.5)
+            out[i] = s
+
+
+def _best_seconds(fn, args, rounds):
+    fn(*args[:-1], 1)
+    best = np.inf
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        fn(*args)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def roots_ns(n: int = 3000, reps: int = 1000, rounds: int = 5) -> float:
+    """Nanoseconds per element of :func:`_roots_and_reciprocals` (best of ``rounds``)."""
+    x = np.random.default_rng(0).random(n)
+    return _best_seconds(_roots_and_reciprocals, (x, np.empty(n), reps), rounds) / reps / n * 1e9
+
+
+def vector_peak(n: int = 3000, reps: int = 1000, rounds: int = 5) -> float:
+    """Double-precision multiply-adds per second on one core, compiled like the kernels
+    (same numba options and processor model; the best of ``rounds``): the ceiling for
+    arithmetic of the kind the particle kernels do."""
+    x = np.random.default_rng(0).random(n)
+    return n * reps * 128 / _best_seconds(_multiply_add_chains, (x, np.empty(n), reps), rounds)
+
+
+def propagation_ns(model, rec, n: int = 3000, reps: int = 500, rounds: int = 5) -> float:
+    """Nanoseconds per particle of C-ERPF's compiled propagation (eqs. 16-19: predict, h, H,
+    precision, Cholesky, solves, draw, projection, log-densities; ``propagate_ekf``) on a
+    cloud warmed up on ``rec``, the draws and the moments outside (best of ``rounds``)."""
+    flt = _new_filter(model, rec, n, "numba", "c-erpf")
+    z, rinv, lognorm = flt._obs_terms(rec.Z[10])
+    eps = np.random.default_rng(0).standard_normal((6, n))
+    Xn, lwn = np.empty((n, 6), order="F"), np.empty(n)
+    args = (flt.X.T, flt.logw, z, rinv, lognorm, 1.0 / RATE, model.Q_diag, model.lower_bound,
+            model.upper_bound, True, flt._dist, model.upper_length, model.gravity, eps, Xn.T,
+            lwn, 0, n)
+    fn = flt._gen.propagate_ekf
+    fn(*args)
+    best = np.inf
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn(*args)
+        best = min(best, time.perf_counter() - t0)
+    return best / reps / n * 1e9
+
+
 def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
     """Run many wearers at once on all cores; returns (wearers followable, details)."""
     from .batch import run_batch
@@ -166,5 +257,16 @@ def run(quick: bool = False, out=print):
     _, per_rb = _steps(rb, rec, 50 if quick else 250, 4)
     out(f"RBPF, 1024 EKFs, human regimes: median {np.median(per_rb) * 1e3:.2f} ms per sample "
         f"({1.0 / np.median(per_rb) / RATE:.1f}x real time)")
+    peak = vector_peak(reps=200 if quick else 1000)
+    ns = propagation_ns(model, rec, reps=100 if quick else 500)
+    roots = roots_ns(reps=200 if quick else 1000)
+    ar = loop_arithmetic(model.structure)
+    out(f"roofline: {peak / 1e9:.1f} G multiply-adds/s on one core; C-ERPF propagation "
+        f"{ns:.1f} ns per particle = the time of {ns * 1e-9 * peak:.0f} of them, for a loop of "
+        f"{ar['ops']} arithmetic operations ({ar['sincos']} sincos and {ar['wrap']} wraps "
+        f"expanded) and {ar['sqrt']} square roots + 6 reciprocals (alone {roots:.1f} ns, "
+        f"the time of {roots * 1e-9 * peak:.0f})")
     return {"filters": rows, "wearers": w, "online_median_s": float(np.median(per)),
-            "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb))}
+            "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb)),
+            "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
+            "roots_ns": roots}

@@ -415,3 +415,47 @@ def kernels_for(structure):
         spec.loader.exec_module(mod)
         _modules[structure] = mod
         return mod
+
+
+# ---- the arithmetic in a kernel's loop (for the bench's roofline line) -----------------
+def count_operators(lines) -> int:
+    """The binary arithmetic operators (+ - * /) on the right-hand sides of ``lines`` of
+    straight-line code, plus one per conditional select (``a if c else b``) and per ``|``:
+    a count of the floating-point operations the lines ask for (unary minus and exponents of
+    literals such as ``1e-3`` not counted)."""
+    import re
+
+    n = 0
+    for line in lines:
+        line = line.split("#", 1)[0].strip()
+        if not line or line.startswith(("def ", "@", '"""')):
+            continue
+        line = line[len("return "):] if line.startswith("return ") else line
+        rhs = line.split("=", 1)[1] if re.match(r"^[\w, \[\]]+=[^=]", line) else line
+        rhs = re.sub(r"\d\.?\d*[eE][-+]\d+", "1", rhs)
+        n += len(re.findall(r"(?<=[\w)\]])\s*[-+*/]\s*(?=[\w(.])", rhs))
+        n += rhs.count(" if ") + rhs.count("|")
+    return n
+
+
+def loop_arithmetic(structure) -> dict:
+    """What one particle costs in C-ERPF's propagation (``propagate_ekf``) for a layout
+    structure, read from the generated source: ``ops`` the arithmetic operators of the
+    loop body with the inlined ``sincos`` and angle wrap expanded (their operators counted
+    in :mod:`limbkin.estimators.fastmath` / :mod:`limbkin.estimators.kernels`), and the
+    calls: ``sincos``, ``wrap``, ``sqrt`` (each sqrt counted as one operation, though a
+    vector square root takes the issue slots of several)."""
+    import inspect
+
+    from . import fastmath, kernels
+
+    src = kernel_source(structure).split("def propagate_ekf(", 1)[1].split("\n@njit", 1)[0]
+    body = src.split("for j in range(nb):", 1)[1].split("log_array(det", 1)[0].splitlines()
+    calls = {c: sum(line.count(c + "(") for line in body) for c in ("sincos", "wrap", "math.sqrt")}
+
+    def inner(fn):
+        return count_operators(inspect.getsource(fn).split('"""')[-1].splitlines())
+
+    ops = (count_operators(body) + calls["sincos"] * inner(fastmath.sincos.py_func)
+           + calls["wrap"] * inner(kernels._wrap.py_func))
+    return {"ops": ops, "sincos": calls["sincos"], "wrap": calls["wrap"], "sqrt": calls["math.sqrt"]}
