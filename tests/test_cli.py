@@ -143,6 +143,18 @@ def test_rbpf_with_the_human_transition_and_regime_columns(tmp_path):
     assert p.returncode == 2 and "invalid choice" in p.stderr
 
 
+def test_lag_smoother_from_the_command_line_answers_every_sample(tmp_path):
+    rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
+    assert main(["simulate", "--motion", "sinusoidal", "--duration", "6", "--seed", "2", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    assert main(["estimate", str(rec), "--method", "lag-smoother", "--transition", "human",
+                 "--lag", "1", "-o", str(est)]) == 0
+    rows = est.read_text().splitlines()
+    assert len(rows) == len(rec.read_text().splitlines()) and "minor_mode" in rows[0]
+    p = run("estimate", rec, "--method", "lag-smoother", "--lag", "0", "-o", est)
+    assert p.returncode == 2 and "--lag" in p.stderr
+
+
 def test_calibrate_fit_q_writes_the_fitted_transition(tmp_path):
     rec, truth, out = (tmp_path / n for n in ("rec.csv", "truth.csv", "cal.toml"))
     main(["simulate", "--motion", "reaching", "--duration", "10", "-o", str(rec), "--truth", str(truth)])

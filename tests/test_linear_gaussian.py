@@ -20,17 +20,18 @@ def gyro_model():
                               Sensor("g2", "gyroscope", "forearm", 0.0, 4e-4)), name="gyros")
 
 
-def simulate_linear(model, seed):
+def simulate_linear(model, seed, n=T):
+    """n samples at 50 Hz of the linear model from near X0: (time (n,), Z (n, 2))."""
     rng = np.random.default_rng(seed)
     F = model.F(0.02)
     H = model.jacobian(np.zeros(6))[0]
     x = X0 + rng.standard_normal(6) * np.sqrt(model.Q_diag)
     Z = []
-    for t in range(T):
+    for t in range(n):
         if t:
             x = F @ x + rng.standard_normal(6) * np.sqrt(model.Q_diag)
         Z.append(H @ x + rng.standard_normal(2) * np.sqrt(model.R_diag))
-    return np.arange(T) * 0.02, np.array(Z)
+    return np.arange(n) * 0.02, np.array(Z)
 
 
 def textbook_kalman(model, Z, extra=None):

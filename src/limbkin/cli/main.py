@@ -27,7 +27,8 @@ METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; 
                "paper's constrained extended regularised particle filter; rbpf: Rao-Blackwellised "
                "PF over transition regimes, use with --transition human) | rbpf-smoother | "
                "map-smoother (offline, over the whole recording, with --transition human; "
-               "map-smoother: best on I2A arm motion)")
+               "map-smoother: best on I2A arm motion) | lag-smoother (streaming MAP fits, each "
+               "sample answered --lag seconds late; with --transition human)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
 TRANSITIONS = ("layout", "human")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
@@ -48,8 +49,10 @@ def _estimator_args(p, seed_help):
                         "every sample kept once; bounded memory): default 300 for the offline "
                         "methods (rbpf-smoother, map-smoother: ~100 MiB per minute otherwise), "
                         "the whole recording for the online filters; 0: the whole recording")
+    p.add_argument("--lag", type=_positive_float, default=2.0, metavar="SECONDS",
+                   help="lag-smoother: answer each sample this many seconds late (default 2)")
     p.add_argument("--raw-sd", action="store_true",
-                   help="rbpf, rbpf-smoother, map-smoother: report the mixture's own sd, without the motion "
+                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother: report the mixture's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
 
 
@@ -388,7 +391,8 @@ def run_estimate(recording, layout, method, particles, seed, out, init_from=None
 def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
                        a.transition, ess_threshold=a.ess_threshold, resampling_scheme=a.resampling,
-                       backend=a.backend, calibrated_sd=not a.raw_sd, window_s=_window(a))
+                       backend=a.backend, calibrated_sd=not a.raw_sd, window_s=_window(a),
+                       lag_s=a.lag)
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -491,7 +495,8 @@ def cmd_batch(a):
 
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, a.method, n_particles=a.particles, seed=a.seed, workers=a.workers,
-                        progress=prog, calibrated_sd=not a.raw_sd, window_s=_window(a))
+                        progress=prog, calibrated_sd=not a.raw_sd, window_s=_window(a),
+                        lag_s=a.lag)
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "

@@ -19,12 +19,17 @@ smoother   smoother along the heaviest lineages' regime paths
 map-       *offline*: the RBPF smoother, then the MAP trajectory under the   beyond
 smoother   movement Q searched from several upper-arm/elbow splits; the
            distinct minima weighted by exp(-J) (best on I2A)
+lag-       *fixed lag*: streaming MAP fits of the last 30 s every second,   beyond
+smoother   each sample answered ``lag_s`` (2 s) late
+           (:class:`~limbkin.estimators.fixedlag.FixedLagSmoother`)
 ========== ============================================================== =============
 
 ``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
 filters through :func:`filter`, the offline ``rbpf-smoother`` through
 :class:`~limbkin.estimators.rbpf.RBPFSmoother` and ``map-smoother`` through
-:class:`~limbkin.estimators.mapsmoother.MAPSmoother`.  Default particle counts: 3000 for the
+:class:`~limbkin.estimators.mapsmoother.MAPSmoother`, ``lag-smoother`` through
+:meth:`~limbkin.estimators.fixedlag.FixedLagSmoother.smooth` (the answers as the stream
+would have given them, ``lag_s`` late).  Default particle counts: 3000 for the
 particle filters (the paper's), 1024 for the RBPF (each of its particles is a whole EKF).
 """
 from __future__ import annotations
@@ -36,15 +41,18 @@ from .particle import Bootstrap, CERPF, ERPF, ParticleFilter
 from .results import Estimate, FilterResult
 from .rbpf import RBPF, RBPFSmoother
 from .mapsmoother import MAPSmoother
+from .fixedlag import FixedLagSmoother
 
 ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf")
 OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
+#: answers a fixed time late, as the data stream in (bounded memory: no windows needed)
+LAGGED_METHODS = ("lag-smoother",)
 DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024}
-METHODS = ONLINE_METHODS + OFFLINE_METHODS
+METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
-POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother")   # use a model's posture prior
+POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother")   # use a posture prior
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
-                    "threads", "calibrated_sd"}
+                    "threads", "calibrated_sd", "lag_s"}
 
 
 def make_filter(method: str, model, *, n_particles: int | None = None, seed: int = 0, x0=None,
@@ -52,7 +60,8 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     """An online filter by name (see the table above).
 
     ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
-    ``kernel``, ``backend``, ``threads``, ``calibrated_sd``.  They tune particle filters
+    ``kernel``, ``backend``, ``threads``, ``calibrated_sd``, ``lag_s`` (the delay of
+    ``lag-smoother``, seconds; ignored by the others).  They tune particle filters
     only; Kalman filters have none of these parts and accept and ignore them, the RBPF uses
     only ``ess_threshold``, ``backend`` and ``calibrated_sd`` (apply the regime model's sd
     factors, default True) and the point-particle filters ignore ``calibrated_sd``, so one
@@ -76,10 +85,14 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     if key == "c-ekf":
         return CEKF(model, x0=x0, seed=seed)
     particle_options.pop("calibrated_sd", None)
+    particle_options.pop("lag_s", None)
     ctor = {"erpf": ERPF, "c-erpf": CERPF, "bootstrap": Bootstrap}.get(key)
     if key in OFFLINE_METHODS:
         raise InputError(f"method '{method}' is offline (it needs the whole recording): use "
                          f"estimate(), or one of {', '.join(ONLINE_METHODS)} online")
+    if key in LAGGED_METHODS:
+        raise InputError(f"method '{method}' answers each sample lag_s seconds late: use "
+                         f"estimate(), or FixedLagSmoother.push() to stream")
     if ctor is None:
         raise InputError(f"unknown method '{method}': expected one of {', '.join(METHODS)}")
     return ctor(model, n_particles, seed=seed, x0=x0, **particle_options)
@@ -106,6 +119,14 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
         return estimate_windowed(one, time, Z, window_s=window_s, overlap_s=overlap_s,
                                  seed=seed, x0=x0)
     key = method.lower()
+    if key in LAGGED_METHODS:
+        unknown = set(particle_options) - PARTICLE_OPTIONS
+        if unknown:
+            raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
+                             f"{', '.join(sorted(PARTICLE_OPTIONS))}")
+        return FixedLagSmoother(model, x0=x0, lag_s=particle_options.get("lag_s", 2.0),
+                                calibrated_sd=bool(particle_options.get("calibrated_sd", True))
+                                ).smooth(time, Z, progress)
     if key in OFFLINE_METHODS:
         unknown = set(particle_options) - PARTICLE_OPTIONS
         if unknown:
@@ -122,6 +143,7 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     return filter(flt, time, Z, progress)
 
 
-__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "POSTURE_METHODS", "estimate", "RBPF", "RBPFSmoother", "MAPSmoother",
+__all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "LAGGED_METHODS", "POSTURE_METHODS", "estimate",
+           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother",
            "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

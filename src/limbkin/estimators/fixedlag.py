@@ -1,0 +1,186 @@
+"""Fixed-lag MAP smoother: every sample's answer ``lag`` seconds late, computed as data arrive.
+
+Why (README, "How late must an answer be?"): on I2A the upper-arm/elbow split of the
+newest sample is poorly pinned down by the past alone -- the multi-start MAP fit of the
+whole past, read at its last sample, was off by 0.3-0.95 of the range at a third of the
+instants on sinusoidal arm motion -- while the same fit read one or two seconds back scored
+phi1 0.05 on reaching and sinusoidal motion, like the offline ``map-smoother``.  A
+monitoring platform can usually wait two seconds; this method is for that case.
+
+Every ``every_s`` seconds, at sample k (time t_k):
+
+1. the window is the samples of the last ``window_s`` seconds, [a, k];
+2. the prior on x_a is the previous solve's smoothed mean and covariance at a (for the
+   first window: N(x0 projected into C, Q) when x0 is given, else the C-EKF's first
+   estimate -- :func:`~limbkin.estimators.rbpf.smoother_prior`);
+3. the starts are the previous solve's trajectory over [a, k_prev] continued by a C-EKF
+   over the new samples ("warm", fitted with ``warm_iterations``), and the neutral splits
+   of that warm fit (:func:`~limbkin.estimators.smoothing.neutral_split_start`, one per
+   ``split_starts`` angle, ``iterations``): the warm start follows the data cheaply, the
+   neutral ones let the fit leave a wrong split (a warm start that settled in one keeps it
+   for tens of seconds); they are built from the warm *fit*, not its start, because the
+   bridging C-EKF can stray in fast movement and a neutral start keeps its forearm (on the
+   stop-and-go protocol, seed 3: phi1 0.61 from the start, 0.09 from the fit);
+4. the Levenberg-Marquardt IEKS (:func:`~limbkin.estimators.smoothing.ieks`) fits each under
+   one Q (the regimes' moment-matched mixture, as ``map-smoother``); the distinct minima
+   are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.combine_minima`);
+5. the samples with t <= t_k - lag not yet answered are answered from that mixture: mean,
+   Laplace covariance plus the spread of the minima, ``minor_mode``, the sd factors the
+   regime model carries for ``map-smoother`` (``calibrated_sd``).
+
+At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the
+rest, with less than ``lag`` of future.  Each answer is final when given (no revision).
+``loglik`` is the bridging C-EKF's log predictive density of the sample.  Memory is
+bounded: the window, plus the samples waiting for their answer.  Deterministic (no random
+numbers).  Cost: about (1 + len(split_starts)) IEKS fits per ``every_s``, each over a window
+of up to ``window_s`` seconds.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import kinematics as kin
+from ..model.limb import LimbModel
+from .kalman import CEKF
+from .mapsmoother import combine_minima
+from .rbpf import _sd_scale, minor_mode_mass, smoother_prior
+from .results import Estimate, FilterResult
+from .smoothing import ieks, neutral_split_start
+
+
+def _unwrapped(X):
+    X = np.array(X, float)
+    X[:, [0, 3]] = np.unwrap(X[:, [0, 3]], axis=0)
+    return X
+
+
+class FixedLagSmoother:
+    """Streaming fixed-lag MAP smoother (module doc): :meth:`push` samples, receive the
+    answers that became final; :meth:`flush` at the end; :meth:`smooth` for a recording."""
+
+    method = "lag-smoother"
+
+    def __init__(self, model: LimbModel, *, lag_s: float = 2.0, every_s: float = 1.0,
+                 window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
+                 warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True):
+        for name, v in (("lag", lag_s), ("every", every_s), ("window", window_s)):
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{name}: expected a positive number of seconds, got {v}")
+        if window_s < lag_s + 2.0 * every_s:
+            raise InputError(f"window: expected at least lag + 2 x every = {lag_s + 2 * every_s} s "
+                             f"(a sample must still be in the window when its answer is due), "
+                             f"got {window_s}")
+        if int(iterations) < 1 or int(warm_iterations) < 1:
+            raise InputError("iterations: expected at least 1")
+        self.model = model
+        self.single = replace(model, regimes=None)   # q is the regimes' mixture
+        self.lag_s, self.every_s, self.window_s = float(lag_s), float(every_s), float(window_s)
+        self.x0 = None if x0 is None else np.asarray(x0, float).reshape(6)
+        self.split_starts = tuple(float(c) for c in split_starts)
+        self.iterations, self.warm_iterations = int(iterations), int(warm_iterations)
+        self.merge_tol = float(merge_tol)
+        self.sd_scale = _sd_scale(model, "map-smoother") if calibrated_sd else None
+        self._ekf = CEKF(self.single, x0=self.x0)
+        self._t, self._z, self._ext, self._ll = [], [], [], []   # buffered from index _base
+        self._base = 0            # global index of the first buffered sample
+        self._done = 0            # global index of the first sample not yet answered
+        self._prior = None        # (m0, P0) of the first window
+        self._sol = None          # the last solve's best minimum: (a, X (n, 6), P (n, 6, 6))
+        self._last_solve = None   # time of the last solve
+
+    # ---- streaming ----------------------------------------------------------------
+    def push(self, z, time: float) -> list[Estimate]:
+        """Add one sample; returns the answers that became final (oldest first)."""
+        est = self._ekf.step(z, time)     # validates z and the time order
+        if self._prior is None:
+            self._prior = smoother_prior(self.single, self.x0, est.mean, est.cov)
+            self._last_solve = float(time)
+        self._t.append(float(time))
+        self._z.append(np.asarray(z, float).reshape(-1))
+        self._ext.append(est.mean)
+        self._ll.append(est.loglik)
+        if float(time) - self._last_solve >= self.every_s - 1e-9:
+            return self._solve(final=False)
+        return []
+
+    def flush(self) -> list[Estimate]:
+        """Answer every sample still waiting (a last solve at the newest sample)."""
+        if not self._t or self._done >= self._base + len(self._t):
+            return []
+        return self._solve(final=True)
+
+    def smooth(self, time, Z, progress=None) -> FilterResult:
+        """Run over a whole recording as if it streamed in; the result holds each
+        sample's answer as it was given (``lag_s`` late, the last ones at the end)."""
+        time, Z = np.asarray(time, float), np.asarray(Z, float)
+        if Z.ndim != 2 or Z.shape[0] != time.shape[0]:
+            raise InputError("observations must be a (T, m) array with one row per time stamp")
+        out = []
+        rows = range(len(time))
+        for k in (progress(rows) if progress is not None else rows):
+            out += self.push(Z[k], time[k])
+        out += self.flush()
+        return FilterResult.from_estimates(self.method, out)
+
+    # ---- one solve ----------------------------------------------------------------
+    def _solve(self, final: bool) -> list[Estimate]:
+        md = self.single
+        t = np.array(self._t)
+        k = self._base + len(t) - 1
+        a = max(self._base, self._base + int(np.searchsorted(t, t[-1] - self.window_s, "left")))
+        a = min(a, self._done)            # keep every waiting sample in the window
+        if a == 0:
+            m0, P0 = self._prior
+        else:
+            sa, SX, SP = self._sol        # a >= sa: window starts never move back
+            m0, P0 = SX[a - sa].copy(), SP[a - sa].copy()
+        # warm start: the last solution where it reaches, the bridging C-EKF after it
+        warm = np.array(self._ext[a - self._base:])
+        warm = _unwrapped(warm)
+        tt = t[a - self._base:]
+        ZZ = np.array(self._z[a - self._base:])
+        F = md.F_steps(tt)
+        sols = [ieks(md, tt, ZZ, warm, m0, P0,
+                     self.warm_iterations if self._sol is not None else self.iterations, F=F)]
+        # neutral splits of the warm *fit*: its new second already follows the data (the
+        # bridging C-EKF can stray in fast movement, and a neutral start keeps its forearm)
+        fit = sols[0][0]
+        sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
+                 for c in self.split_starts]
+        w, means, covs = combine_minima(sols, self.merge_tol)
+        best = kin.wrap_state(means[0])
+        self._sol = (a, best, covs[0])
+        self._last_solve = float(t[-1])
+        # the bridging C-EKF continues from the new solution's end
+        self._ekf.x, self._ekf.P = best[-1].copy(), covs[0][-1].copy()
+        for j in range(a, k + 1):          # the solution replaces the bridge's states
+            self._ext[j - self._base] = best[j - a]
+        # answers
+        due = k + 1 if final else self._base + int(np.searchsorted(t, t[-1] - self.lag_s, "right"))
+        out = [self._answer(j, a, w, means, covs) for j in range(self._done, due)]
+        self._done = max(self._done, due)
+        # drop what no later window or answer needs
+        keep = min(a, self._done)
+        cut = keep - self._base
+        if cut > 0:
+            del self._t[:cut], self._z[:cut], self._ext[:cut], self._ll[:cut]
+            self._base = keep
+        return out
+
+    def _answer(self, j, a, w, means, covs) -> Estimate:
+        i = j - a
+        m = np.einsum("l,li->i", w, means[:, i])
+        d = means[:, i] - m
+        cov = np.einsum("l,lij->ij", w, covs[:, i]) + np.einsum("l,li,lj->ij", w, d, d)
+        cov = 0.5 * (cov + cov.T)
+        if self.sd_scale is not None:
+            cov = cov * np.outer(self.sd_scale, self.sd_scale)
+        sd1 = np.sqrt(np.maximum(covs[:, i, 0, 0], 0.0))
+        z = self._z[j - self._base]
+        return Estimate(self._t[j - self._base], kin.wrap_state(m), cov,
+                        loglik=float(self._ll[j - self._base]),
+                        n_missing=int(np.sum(~np.isfinite(z))),
+                        minor_mode=minor_mode_mass(means[:, i, 0], sd1, w))

@@ -1,0 +1,133 @@
+"""The fixed-lag MAP smoother (``lag-smoother``).
+
+Exact answer where one exists: on the linear-Gaussian gyroscope model, with a window that
+holds the whole past, the answer for sample s given by the solve at sample k is the RTS
+smoother of the data z_0..z_k read at s (independent textbook implementation), k being
+the first solve at least ``lag`` after s.  Causality: an answer depends on no sample after
+the solve that gave it.  On I2A the test is statistical: fixed seeds of simulated arm
+motion, margin over C-ERPF larger than the seed-to-seed spread.
+"""
+import numpy as np
+import pytest
+
+from limbkin.errors import InputError
+from limbkin.estimators import FixedLagSmoother, estimate, make_filter
+from limbkin.model import LimbModel, with_regimes
+from limbkin.model.kinematics import wrap_angle
+from limbkin.model.regimes import HUMAN
+from limbkin.simulate import simulate
+
+from test_linear_gaussian import X0, gyro_model, simulate_linear
+from test_rbpf import split_runs
+from test_smoothing import loose_box, textbook_rts
+
+
+def _wrapped(d):
+    d = np.array(d)
+    d[:, [0, 3]] = wrap_angle(d[:, [0, 3]])
+    return d
+
+
+def _answering_solve(time, lag, every):
+    """For each sample, the sample index of the solve that answers it: solves run at the
+    first sample at least ``every`` after the previous one (the first: after time[0]);
+    a solve at k answers the waiting samples with t <= t_k - lag; the end of the
+    recording answers the rest."""
+    out = np.full(len(time), len(time) - 1)
+    last, done = time[0], 0
+    for k in range(len(time)):
+        if time[k] - last >= every - 1e-9:
+            last = time[k]
+            due = int(np.searchsorted(time, time[k] - lag, "right"))
+            out[done:due] = k
+            done = max(done, due)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lag_smoother_on_a_linear_model_is_the_rts_smoother_of_the_data_so_far(seed):
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, seed, 120)
+    lag, every = 0.04, 0.5
+    res = FixedLagSmoother(m, lag_s=lag, every_s=every, window_s=10.0, x0=X0, iterations=40,
+                           warm_iterations=40).smooth(t, Z)
+    np.testing.assert_array_equal(res.time, t)
+    solver = _answering_solve(t, lag, every)
+    assert len(set(solver)) > 3                      # several solves answered
+    for k in np.unique(solver):
+        ms, Ps = textbook_rts(m, Z[:k + 1])
+        rows = np.flatnonzero(solver == k)
+        np.testing.assert_allclose(_wrapped(res.mean[rows] - ms[rows]), 0.0, atol=1e-6)
+        np.testing.assert_allclose(res.cov[rows], Ps[rows], rtol=1e-5, atol=1e-10)
+    # the answers given before the end did use less than the whole recording: their
+    # variances are larger than the whole recording's smoother gives (more data, less)
+    _, Ps_all = textbook_rts(m, Z)
+    early = solver < len(t) - 1
+    v, v_all = (np.diagonal(P[early], axis1=1, axis2=2) for P in (res.cov, Ps_all))
+    assert np.all(v >= v_all * (1 - 1e-9)) and np.max(v / v_all) > 1.01
+
+
+def test_lag_smoother_answers_do_not_depend_on_later_samples():
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 10.0, 50.0, seed=3, motion="reaching")
+    kw = dict(lag_s=1.0, every_s=1.0, window_s=5.0, x0=rec.truth[0])
+    full = FixedLagSmoother(model, **kw).smooth(rec.time, rec.Z)
+    part = FixedLagSmoother(model, **kw).smooth(rec.time[:301], rec.Z[:301])
+    # in the whole run, the samples answered by solves at or before sample 300
+    given = _answering_solve(rec.time, 1.0, 1.0)[:301] <= 300
+    assert given.sum() > 200
+    np.testing.assert_array_equal(part.mean[given], full.mean[:301][given])
+    np.testing.assert_array_equal(part.cov[given], full.cov[:301][given])
+    # the truncated run's last samples were answered with less future: not the same
+    assert not np.allclose(part.mean[~given], full.mean[:301][~given])
+    # bounded memory: after the run only the last window and the waiting samples are held
+    s = FixedLagSmoother(model, **kw)
+    for k in range(len(rec.time)):
+        s.push(rec.Z[k], rec.time[k])
+    assert len(s._t) <= (5.0 + 1.0 + 1.0) * 50 + 2
+
+
+def test_lag_smoother_streaming_gives_the_answers_once_and_in_order():
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=1, motion="sinusoidal")
+    s = FixedLagSmoother(model, lag_s=1.0, every_s=0.5, window_s=3.0, x0=rec.truth[0])
+    got = []
+    for k in range(len(rec.time)):
+        new = s.push(rec.Z[k], rec.time[k])
+        assert all(e.time <= rec.time[k] - 1.0 + 1e-9 for e in new)   # never earlier than due
+        got += new
+    got += s.flush()
+    assert s.flush() == []
+    np.testing.assert_array_equal([e.time for e in got], rec.time)
+    again = estimate("lag-smoother", model, rec.time, rec.Z, x0=rec.truth[0], lag_s=1.0)
+    assert again.method == "lag-smoother" and len(again.time) == len(rec.time)
+
+
+def test_lag_smoother_rejects_bad_settings():
+    m = LimbModel.preset("I2A")
+    with pytest.raises(InputError, match="window"):
+        FixedLagSmoother(m, lag_s=2.0, every_s=1.0, window_s=3.0)
+    with pytest.raises(InputError, match="lag"):
+        FixedLagSmoother(m, lag_s=0.0)
+    with pytest.raises(InputError, match="lag_s seconds late"):
+        make_filter("lag-smoother", m)
+    s = FixedLagSmoother(m)
+    with pytest.raises(InputError, match="observation has 3 values"):
+        s.push(np.zeros(3), 0.0)
+    s.push(np.zeros(m.n_obs), 0.0)
+    with pytest.raises(InputError, match="time must increase"):
+        s.push(np.zeros(m.n_obs), 0.0)
+
+
+@pytest.mark.slow
+def test_lag_smoother_beats_c_erpf_on_arm_motion():
+    """I2A, fixed seeds: answered 2 s late, the lag smoother beats the paper's C-ERPF on both
+    angles by more than the seed-to-seed spread, on reaching and on sinusoidal motion
+    (where every online filter locks onto a wrong split), with rates at or below 0.05."""
+    for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23))):
+        runs = split_runs(("c-erpf", "lag-smoother"), seeds, motion, 30.0)
+        s, rates, _ = runs["lag-smoother"]
+        b = runs["c-erpf"][0]
+        spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
+        assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (motion, s.mean(0), b.mean(0))
+        assert np.all(rates.mean(axis=0) <= 0.05), (motion, rates.mean(0))
