@@ -89,3 +89,15 @@ def test_transition_matrix_integrates_constant_acceleration():
     y = F @ x
     np.testing.assert_allclose(y[:3], [0.2 + 0.1 + 0.5 * 3 * 0.01, 1.3, 3.0])
     np.testing.assert_allclose(y[3:], [-0.1 - 0.2 + 0.5 * 4 * 0.01, -1.6, 4.0])
+
+
+def test_unwrap_state_removes_two_pi_jumps_of_the_angles_only():
+    from limbkin.model.kinematics import unwrap_state, wrap_state
+
+    t = np.linspace(0.0, 1.0, 50)
+    X = np.column_stack([3.0 + 1.0 * t, -5.0 * t, np.ones(50), -3.0 - 1.0 * t, 4.0 * t, t])
+    W = wrap_state(X)
+    assert np.max(np.abs(np.diff(W[:, 0]))) > 6.0           # wrapped: jumps across +-pi
+    U = unwrap_state(W)
+    np.testing.assert_allclose(U, X, atol=1e-12)            # the continuous trajectory back
+    assert U is not W and np.max(np.abs(np.diff(W[:, 3]))) > 6.0   # input left as it was

@@ -150,28 +150,30 @@ def _roots_and_reciprocals(x, out, reps):
             out[i] = s
 
 
-def _best_seconds(fn, args, rounds):
-    fn(*args[:-1], 1)
+def _best_seconds(run, rounds):
+    """The shortest of ``rounds`` timed calls of ``run()`` (after one untimed call that
+    loads or compiles what it needs)."""
+    run()
     best = np.inf
     for _ in range(rounds):
         t0 = time.perf_counter()
-        fn(*args)
+        run()
         best = min(best, time.perf_counter() - t0)
     return best
 
 
 def roots_ns(n: int = 3000, reps: int = 1000, rounds: int = 5) -> float:
     """Nanoseconds per element of :func:`_roots_and_reciprocals` (best of ``rounds``)."""
-    x = np.random.default_rng(0).random(n)
-    return _best_seconds(_roots_and_reciprocals, (x, np.empty(n), reps), rounds) / reps / n * 1e9
+    x, out = np.random.default_rng(0).random(n), np.empty(n)
+    return _best_seconds(lambda: _roots_and_reciprocals(x, out, reps), rounds) / reps / n * 1e9
 
 
 def vector_peak(n: int = 3000, reps: int = 1000, rounds: int = 5) -> float:
     """Double-precision multiply-adds per second on one core, compiled like the kernels
     (same numba options and processor model; the best of ``rounds``): the ceiling for
     arithmetic of the kind the particle kernels do."""
-    x = np.random.default_rng(0).random(n)
-    return n * reps * 128 / _best_seconds(_multiply_add_chains, (x, np.empty(n), reps), rounds)
+    x, out = np.random.default_rng(0).random(n), np.empty(n)
+    return n * reps * 128 / _best_seconds(lambda: _multiply_add_chains(x, out, reps), rounds)
 
 
 def propagation_ns(model, rec, n: int = 3000, reps: int = 500, rounds: int = 5) -> float:
@@ -186,14 +188,11 @@ def propagation_ns(model, rec, n: int = 3000, reps: int = 500, rounds: int = 5) 
             model.upper_bound, True, flt._dist, model.upper_length, model.gravity, eps, Xn.T,
             lwn, 0, n)
     fn = flt._gen.propagate_ekf
-    fn(*args)
-    best = np.inf
-    for _ in range(rounds):
-        t0 = time.perf_counter()
+
+    def run():
         for _ in range(reps):
             fn(*args)
-        best = min(best, time.perf_counter() - t0)
-    return best / reps / n * 1e9
+    return _best_seconds(run, rounds) / reps / n * 1e9
 
 
 def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
@@ -264,8 +263,8 @@ def run(quick: bool = False, out=print):
     out(f"roofline: {peak / 1e9:.1f} G multiply-adds/s on one core; C-ERPF propagation "
         f"{ns:.1f} ns per particle = the time of {ns * 1e-9 * peak:.0f} of them, for a loop of "
         f"{ar['ops']} arithmetic operations ({ar['sincos']} sincos and {ar['wrap']} wraps "
-        f"expanded) and {ar['sqrt']} square roots + 6 reciprocals (alone {roots:.1f} ns, "
-        f"the time of {roots * 1e-9 * peak:.0f})")
+        f"expanded; the Cholesky's 6 reciprocals among them) and {ar['sqrt']} square roots "
+        f"(roots and reciprocals alone {roots:.1f} ns, the time of {roots * 1e-9 * peak:.0f})")
     return {"filters": rows, "wearers": w, "online_median_s": float(np.median(per)),
             "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb)),
             "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],

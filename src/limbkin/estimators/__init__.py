@@ -55,6 +55,13 @@ PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "ke
                     "threads", "calibrated_sd", "lag_s"}
 
 
+def _check_options(particle_options):
+    unknown = set(particle_options) - PARTICLE_OPTIONS
+    if unknown:
+        raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
+                         f"{', '.join(sorted(PARTICLE_OPTIONS))}")
+
+
 def make_filter(method: str, model, *, n_particles: int | None = None, seed: int = 0, x0=None,
                 **particle_options) -> OnlineFilter:
     """An online filter by name (see the table above).
@@ -68,10 +75,7 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     call serves every method.  Unknown option names are an error
     for every method.  ``n_particles``: None for the method's default (see above).
     """
-    unknown = set(particle_options) - PARTICLE_OPTIONS
-    if unknown:
-        raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
-                         f"{', '.join(sorted(PARTICLE_OPTIONS))}")
+    _check_options(particle_options)
     key = method.lower()
     if n_particles is None:
         n_particles = DEFAULT_PARTICLES.get(key, 3000)
@@ -120,18 +124,12 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
                                  seed=seed, x0=x0)
     key = method.lower()
     if key in LAGGED_METHODS:
-        unknown = set(particle_options) - PARTICLE_OPTIONS
-        if unknown:
-            raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
-                             f"{', '.join(sorted(PARTICLE_OPTIONS))}")
+        _check_options(particle_options)
         return FixedLagSmoother(model, x0=x0, lag_s=particle_options.get("lag_s", 2.0),
                                 calibrated_sd=bool(particle_options.get("calibrated_sd", True))
                                 ).smooth(time, Z, progress)
     if key in OFFLINE_METHODS:
-        unknown = set(particle_options) - PARTICLE_OPTIONS
-        if unknown:
-            raise InputError(f"unknown filter option '{sorted(unknown)[0]}': expected one of "
-                             f"{', '.join(sorted(PARTICLE_OPTIONS))}")
+        _check_options(particle_options)
         n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles
         cls = RBPFSmoother if key == "rbpf-smoother" else MAPSmoother
         return cls(model, n, seed=seed, x0=x0,

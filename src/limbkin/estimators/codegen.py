@@ -31,10 +31,14 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import inspect
 import os
+import re
 import sys
 import threading
 from pathlib import Path
+
+from . import fastmath, kernels
 
 BLOCK = 256
 _lock = threading.Lock()
@@ -423,8 +427,6 @@ def count_operators(lines) -> int:
     straight-line code, plus one per conditional select (``a if c else b``) and per ``|``:
     a count of the floating-point operations the lines ask for (unary minus and exponents of
     literals such as ``1e-3`` not counted)."""
-    import re
-
     n = 0
     for line in lines:
         line = line.split("#", 1)[0].strip()
@@ -445,9 +447,6 @@ def loop_arithmetic(structure) -> dict:
     in :mod:`limbkin.estimators.fastmath` / :mod:`limbkin.estimators.kernels`), and the
     calls: ``sincos``, ``wrap``, ``sqrt`` (each sqrt counted as one operation, though a
     vector square root takes the issue slots of several)."""
-    import inspect
-
-    from . import fastmath, kernels
 
     src = kernel_source(structure).split("def propagate_ekf(", 1)[1].split("\n@njit", 1)[0]
     body = src.split("for j in range(nb):", 1)[1].split("log_array(det", 1)[0].splitlines()

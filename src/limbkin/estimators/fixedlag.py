@@ -46,15 +46,9 @@ from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .kalman import CEKF
 from .mapsmoother import combine_minima
-from .rbpf import _sd_scale, minor_mode_mass, smoother_prior
+from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
-
-
-def _unwrapped(X):
-    X = np.array(X, float)
-    X[:, [0, 3]] = np.unwrap(X[:, [0, 3]], axis=0)
-    return X
 
 
 class FixedLagSmoother:
@@ -130,7 +124,7 @@ class FixedLagSmoother:
         md = self.single
         t = np.array(self._t)
         k = self._base + len(t) - 1
-        a = max(self._base, self._base + int(np.searchsorted(t, t[-1] - self.window_s, "left")))
+        a = self._base + int(np.searchsorted(t, t[-1] - self.window_s, "left"))
         a = min(a, self._done)            # keep every waiting sample in the window
         if a == 0:
             m0, P0 = self._prior
@@ -138,8 +132,7 @@ class FixedLagSmoother:
             sa, SX, SP = self._sol        # a >= sa: window starts never move back
             m0, P0 = SX[a - sa].copy(), SP[a - sa].copy()
         # warm start: the last solution where it reaches, the bridging C-EKF after it
-        warm = np.array(self._ext[a - self._base:])
-        warm = _unwrapped(warm)
+        warm = kin.unwrap_state(self._ext[a - self._base:])
         tt = t[a - self._base:]
         ZZ = np.array(self._z[a - self._base:])
         F = md.F_steps(tt)
@@ -160,7 +153,7 @@ class FixedLagSmoother:
             self._ext[j - self._base] = best[j - a]
         # answers
         due = k + 1 if final else self._base + int(np.searchsorted(t, t[-1] - self.lag_s, "right"))
-        out = [self._answer(j, a, w, means, covs) for j in range(self._done, due)]
+        out = self._answers(a, due, w, means, covs)
         self._done = max(self._done, due)
         # drop what no later window or answer needs
         keep = min(a, self._done)
@@ -170,17 +163,12 @@ class FixedLagSmoother:
             self._base = keep
         return out
 
-    def _answer(self, j, a, w, means, covs) -> Estimate:
-        i = j - a
-        m = np.einsum("l,li->i", w, means[:, i])
-        d = means[:, i] - m
-        cov = np.einsum("l,lij->ij", w, covs[:, i]) + np.einsum("l,li,lj->ij", w, d, d)
-        cov = 0.5 * (cov + cov.T)
-        if self.sd_scale is not None:
-            cov = cov * np.outer(self.sd_scale, self.sd_scale)
-        sd1 = np.sqrt(np.maximum(covs[:, i, 0, 0], 0.0))
-        z = self._z[j - self._base]
-        return Estimate(self._t[j - self._base], kin.wrap_state(m), cov,
-                        loglik=float(self._ll[j - self._base]),
-                        n_missing=int(np.sum(~np.isfinite(z))),
-                        minor_mode=minor_mode_mass(means[:, i, 0], sd1, w))
+    def _answers(self, a, due, w, means, covs) -> list[Estimate]:
+        """Estimates for the waiting samples [_done, due) from the minima of the window
+        starting at ``a`` (the mixture's moments, as map-smoother's)."""
+        sel = slice(self._done - a, due - a)
+        mean, cov, minor = mixture_moments(w, means[:, sel], covs[:, sel], self.sd_scale)
+        b = self._base
+        return [Estimate(self._t[j - b], mean[i], cov[i], loglik=float(self._ll[j - b]),
+                         n_missing=int(np.sum(~np.isfinite(self._z[j - b]))), minor_mode=minor[i])
+                for i, j in enumerate(range(self._done, due))]

@@ -101,8 +101,7 @@ class MAPSmoother:
         single = replace(md, regimes=None)          # q is already the regimes' mixture
         m0, P0 = smoother_prior(single, self.x0, pre.mean[0], pre.cov[0])
         # the smoother's mean is continuous in phi (unwrap it before using it as a start)
-        start0 = pre.mean.copy()
-        start0[:, [0, 3]] = np.unwrap(start0[:, [0, 3]], axis=0)
+        start0 = kin.unwrap_state(pre.mean)
         starts = [start0] + [neutral_split_start(single, start0, c) for c in self.split_starts]
         F = single.F_steps(time)
         sols = [ieks(single, time, Z, X0, m0, P0, self.iterations, F=F) for X0 in starts]

@@ -226,6 +226,21 @@ def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
     return first_mean, first_cov + 1e-12 * np.eye(6)
 
 
+def mixture_moments(w, means, covs, sd_scale):
+    """Moments of the mixture with weights ``w`` (L,) of trajectories ``means`` (L, T, 6)
+    with Laplace covariances ``covs`` (L, T, 6, 6): (mean (T, 6) wrapped, cov (T, 6, 6) =
+    sum w_l (P_l + d_l d_l^T) scaled by the sd factors ``sd_scale`` (or None) as
+    diag(s) P diag(s), ``minor_mode`` (T,) from the trajectories' upper-arm angles)."""
+    mean = np.einsum("l,lti->ti", w, means)
+    d = means - mean
+    cov = np.einsum("l,ltij->tij", w, covs) + np.einsum("l,lti,ltj->tij", w, d, d)
+    sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
+    minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(means.shape[1])])
+    if sd_scale is not None:
+        cov = cov * np.outer(sd_scale, sd_scale)
+    return kin.wrap_state(mean), cov, minor
+
+
 def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scale,
                    n_particles: int) -> FilterResult:
     """A smoother's answer from L smoothed trajectories: the mixture with weights ``w``
@@ -233,14 +248,8 @@ def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scal
     sum w_l m_l, covariance sum w_l (P_l + d_l d_l^T) -- ``minor_mode`` from their upper-arm
     angles (:func:`minor_mode_mass`), the covariance scaled by the sd factors ``sd_scale``
     (or None) as diag(s) P diag(s), and the forward pass ``fwd``'s per-sample diagnostics."""
-    mean = np.einsum("l,lti->ti", w, means)
-    d = means - mean
-    cov = np.einsum("l,ltij->tij", w, covs) + np.einsum("l,lti,ltj->tij", w, d, d)
-    sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
-    minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(len(time))])
-    if sd_scale is not None:
-        cov = cov * np.outer(sd_scale, sd_scale)
-    return FilterResult(method=method, time=time, mean=kin.wrap_state(mean), cov=cov,
+    mean, cov, minor = mixture_moments(w, means, covs, sd_scale)
+    return FilterResult(method=method, time=time, mean=mean, cov=cov,
                         ess=fwd.ess, resampled=fwd.resampled,
                         loglik_increments=fwd.loglik_increments, n_missing=fwd.n_missing,
                         collapsed=fwd.collapsed, n_particles=n_particles,

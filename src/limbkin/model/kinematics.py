@@ -59,6 +59,14 @@ def wrap_state(x):
     return x
 
 
+def unwrap_state(X):
+    """A copy of a trajectory ``X`` (T, 6) with both angles unwrapped along time (no jumps
+    of 2 pi between samples): the continuous form a smoother's start needs."""
+    X = np.array(X, dtype=float, copy=True)
+    X[:, [PHI1, PHI2]] = np.unwrap(X[:, [PHI1, PHI2]], axis=0)
+    return X
+
+
 def rotate(xy, angle):
     """(T, 2) in-plane vectors turned by ``angle`` (rad, from x towards y): R(angle) v.
 
