@@ -131,3 +131,28 @@ def test_lag_smoother_beats_c_erpf_on_arm_motion():
         spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
         assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (motion, s.mean(0), b.mean(0))
         assert np.all(rates.mean(axis=0) <= 0.05), (motion, rates.mean(0))
+
+
+def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
+    """Reaching, training seed 1000: at 10.7 s a fast reach starts (upper-arm acceleration
+    ~11 rad/s^2, elbow flexed ~2 rad) and the C-EKF that carries the previous fit over the
+    new second diverges (phi2 past pi, alpha1 ~80 rad/s^2): the warm fit from it, and the
+    neutral splits built from that fit, start at J ~ 1e9 and stay lost (measured: phi1 0.54
+    over 50 s).  The *hold* start -- the previous fit with its last state held still over
+    the new second, the fallback when the warm fit's J per sample jumps -- converges in the
+    warm iterations.  With it the first 14 s score as the evaluation runs do, the fallback
+    taken once or twice; without it (``hold_start=False``) the same run is lost, which
+    shows the recording exercises the failure."""
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 50.0, 50.0, seed=1000, motion="reaching")
+    n = int(14.0 * 50)                     # the first 14 s of the 50 s recording
+    time, Z, truth = rec.time[:n], rec.Z[:n], rec.truth[:n]
+    scores, fallbacks = {}, {}
+    for hold in (True, False):
+        s = FixedLagSmoother(model, x0=truth[0], hold_start=hold)
+        res = s.smooth(time, Z)
+        e = np.abs(wrap_angle(res.mean[:, 0] - truth[:, 0]))
+        scores[hold], fallbacks[hold] = float(np.mean(e) / np.ptp(truth[:, 0])), s.n_hold_fallbacks
+    assert scores[True] <= 0.10, scores
+    assert 1 <= fallbacks[True] <= 3 and fallbacks[False] == 0, fallbacks
+    assert scores[False] > 0.3, scores

@@ -20,7 +20,20 @@ Every ``every_s`` seconds, at sample k (time t_k):
    neutral ones let the fit leave a wrong split (a warm start that settled in one keeps it
    for tens of seconds); they are built from the warm *fit*, not its start, because the
    bridging C-EKF can stray in fast movement and a neutral start keeps its forearm (on the
-   stop-and-go protocol, seed 3: phi1 0.61 from the start, 0.09 from the fit);
+   stop-and-go protocol, seed 3: phi1 0.61 from the start, 0.09 from the fit).
+   **Hold fallback**: when the warm fit's J per sample is more than ``HOLD_FALLBACK`` (5)
+   times the last solve's, the bridge has diverged; then the previous trajectory with its
+   last state held still over the new samples (rates zero) is fitted too
+   (``warm_iterations``), and the neutral splits start from the better of the two fits.
+   Measured case (reaching, seed 1000 at 10.7 s, the onset of a fast reach with the elbow
+   flexed ~2 rad, upper-arm acceleration ~11 rad/s^2): the C-EKF left for phi2 past pi and
+   alpha1 ~80 rad/s^2, every start built from it began at J ~ 1e9 against 584 one second
+   earlier, and the fits stayed lost for 25 s (phi1 0.54 over the run); from the hold
+   start 3 iterations reach J 693 (the true trajectory's: 1269) and the run scores 0.034.
+   As a start at every solve instead of a fallback it changed nothing on average over the
+   evaluation seeds and made one worse (reaching seed 2: 0.097 against 0.075), so it is
+   used only when needed (``hold_start=False`` turns it off; ``n_hold_fallbacks`` counts; on
+   the 30 evaluation runs of the README it was taken in 14, moving the angles by <= 0.001);
 4. the Levenberg-Marquardt IEKS (:func:`~limbkin.estimators.smoothing.ieks`) fits each under
    one Q (the regimes' moment-matched mixture, as ``map-smoother``); the distinct minima
    are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.combine_minima`);
@@ -33,7 +46,7 @@ rest, with less than ``lag`` of future.  Each answer is final when given (no rev
 ``loglik`` is the bridging C-EKF's log predictive density of the sample.  Memory is
 bounded: the window, plus the samples waiting for their answer.  Deterministic (no random
 numbers).  Cost: about (1 + len(split_starts)) IEKS fits per ``every_s``, each over a window
-of up to ``window_s`` seconds.
+of up to ``window_s`` seconds (one more where the hold fallback is needed).
 """
 from __future__ import annotations
 
@@ -50,6 +63,10 @@ from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
 
+RATES = [1, 2, 4, 5]   # omega1, alpha1, omega2, alpha2
+#: the warm fit has failed when its J per sample exceeds this many times the last solve's
+HOLD_FALLBACK = 5.0
+
 
 class FixedLagSmoother:
     """Streaming fixed-lag MAP smoother (module doc): :meth:`push` samples, receive the
@@ -59,7 +76,8 @@ class FixedLagSmoother:
 
     def __init__(self, model: LimbModel, *, lag_s: float = 2.0, every_s: float = 1.0,
                  window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
-                 warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True):
+                 warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True,
+                 hold_start: bool = True):
         for name, v in (("lag", lag_s), ("every", every_s), ("window", window_s)):
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"{name}: expected a positive number of seconds, got {v}")
@@ -76,6 +94,7 @@ class FixedLagSmoother:
         self.split_starts = tuple(float(c) for c in split_starts)
         self.iterations, self.warm_iterations = int(iterations), int(warm_iterations)
         self.merge_tol = float(merge_tol)
+        self.hold_start = bool(hold_start)
         self.sd_scale = _sd_scale(model, "map-smoother") if calibrated_sd else None
         self._ekf = CEKF(self.single, x0=self.x0)
         self._t, self._z, self._ext, self._ll = [], [], [], []   # buffered from index _base
@@ -84,6 +103,8 @@ class FixedLagSmoother:
         self._prior = None        # (m0, P0) of the first window
         self._sol = None          # the last solve's best minimum: (a, X (n, 6), P (n, 6, 6))
         self._last_solve = None   # time of the last solve
+        self._cost_per_sample = None   # the last solve's J / window length
+        self.n_hold_fallbacks = 0      # solves that needed the hold start (diagnostic)
 
     # ---- streaming ----------------------------------------------------------------
     def push(self, z, time: float) -> list[Estimate]:
@@ -138,12 +159,25 @@ class FixedLagSmoother:
         F = md.F_steps(tt)
         sols = [ieks(md, tt, ZZ, warm, m0, P0,
                      self.warm_iterations if self._sol is not None else self.iterations, F=F)]
-        # neutral splits of the warm *fit*: its new second already follows the data (the
-        # bridging C-EKF can stray in fast movement, and a neutral start keeps its forearm)
-        fit = sols[0][0]
+        per_sample = sols[0][2] / len(tt)
+        if (self._sol is not None and self.hold_start
+                and not per_sample <= HOLD_FALLBACK * self._cost_per_sample):
+            # the bridge went astray: the previous solution with its last state held still
+            # over the new samples instead
+            sa, SX, _ = self._sol
+            n_old = sa + len(SX) - a
+            hold = warm.copy()
+            hold[n_old:] = warm[n_old - 1]
+            hold[n_old:, RATES] = 0.0
+            sols.append(ieks(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F))
+            self.n_hold_fallbacks += 1
+        # neutral splits of the best warm *fit*: its new second already follows the data
+        # (the bridging C-EKF can stray in fast movement, and a neutral start keeps its forearm)
+        fit = min(sols, key=lambda s: s[2])[0]
         sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
                  for c in self.split_starts]
         w, means, covs = combine_minima(sols, self.merge_tol)
+        self._cost_per_sample = min(sol[2] for sol in sols) / len(tt)
         best = kin.wrap_state(means[0])
         self._sol = (a, best, covs[0])
         self._last_solve = float(t[-1])
