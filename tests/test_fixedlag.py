@@ -137,7 +137,7 @@ def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
     """Reaching, training seed 1000: at 10.7 s a fast reach starts (upper-arm acceleration
     ~11 rad/s^2, elbow flexed ~2 rad) and the C-EKF that carries the previous fit over the
     new second diverges (phi2 past pi, alpha1 ~80 rad/s^2): the warm fit from it, and the
-    neutral splits built from that fit, start at J ~ 1e9 and stay lost (measured: phi1 0.54
+    neutral splits built from that fit, end at J 1e4-1e9 and stay lost (measured: phi1 0.54
     over 50 s).  The *hold* start -- the previous fit with its last state held still over
     the new second, the fallback when the warm fit's J per sample jumps -- converges in the
     warm iterations.  With it the first 14 s score as the evaluation runs do, the fallback

@@ -125,9 +125,8 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     key = method.lower()
     if key in LAGGED_METHODS:
         _check_options(particle_options)
-        return FixedLagSmoother(model, x0=x0, lag_s=particle_options.get("lag_s", 2.0),
-                                calibrated_sd=bool(particle_options.get("calibrated_sd", True))
-                                ).smooth(time, Z, progress)
+        opts = {k: particle_options[k] for k in ("lag_s", "calibrated_sd") if k in particle_options}
+        return FixedLagSmoother(model, x0=x0, **opts).smooth(time, Z, progress)
     if key in OFFLINE_METHODS:
         _check_options(particle_options)
         n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles

@@ -27,13 +27,18 @@ Every ``every_s`` seconds, at sample k (time t_k):
    (``warm_iterations``), and the neutral splits start from the better of the two fits.
    Measured case (reaching, seed 1000 at 10.7 s, the onset of a fast reach with the elbow
    flexed ~2 rad, upper-arm acceleration ~11 rad/s^2): the C-EKF left for phi2 past pi and
-   alpha1 ~80 rad/s^2, every start built from it began at J ~ 1e9 against 584 one second
-   earlier, and the fits stayed lost for 25 s (phi1 0.54 over the run); from the hold
-   start 3 iterations reach J 693 (the true trajectory's: 1269) and the run scores 0.034.
-   As a start at every solve instead of a fallback it changed nothing on average over the
-   evaluation seeds and made one worse (reaching seed 2: 0.097 against 0.075), so it is
-   used only when needed (``hold_start=False`` turns it off; ``n_hold_fallbacks`` counts; on
-   the 30 evaluation runs of the README it was taken in 14, moving the angles by <= 0.001);
+   alpha1 ~80 rad/s^2; the warm fit from it ended at J 3.4e9 and the neutral splits of that
+   fit at 1.2e4-2.4e4 (584 one second earlier), and the fits stayed lost for about 25 s
+   (phi1 0.54 over the run); from the hold start 3 iterations reach J 693 (the true
+   trajectory's: 1269) and the run scores 0.034.  As a start at every solve instead of a
+   fallback it changed nothing on average over the reaching and sinusoidal evaluation
+   seeds and made one worse (reaching seed 2: 0.097 against 0.075), so it is used only
+   when needed (``hold_start=False`` turns it off; ``n_hold_fallbacks`` counts; on the 30
+   evaluation runs of the README it was taken in 14, moving the 10-run angle figures by
+   at most 0.0012).  The C-EKF's divergence starts where a predicted elbow just past pi
+   wraps to -pi and :meth:`LimbModel.project` clips it to the far bound 0; projecting on
+   the circle instead, or clipping before wrapping, also rescues this run but was measured
+   to make the C-EKF and RBPF much worse (README), so the fallback lives here;
 4. the Levenberg-Marquardt IEKS (:func:`~limbkin.estimators.smoothing.ieks`) fits each under
    one Q (the regimes' moment-matched mixture, as ``map-smoother``); the distinct minima
    are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.combine_minima`);
@@ -63,7 +68,6 @@ from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
 
-RATES = [1, 2, 4, 5]   # omega1, alpha1, omega2, alpha2
 #: the warm fit has failed when its J per sample exceeds this many times the last solve's
 HOLD_FALLBACK = 5.0
 
@@ -101,9 +105,8 @@ class FixedLagSmoother:
         self._base = 0            # global index of the first buffered sample
         self._done = 0            # global index of the first sample not yet answered
         self._prior = None        # (m0, P0) of the first window
-        self._sol = None          # the last solve's best minimum: (a, X (n, 6), P (n, 6, 6))
+        self._sol = None          # the last solve's best minimum: (a, X (n, 6), P (n, 6, 6), J / n)
         self._last_solve = None   # time of the last solve
-        self._cost_per_sample = None   # the last solve's J / window length
         self.n_hold_fallbacks = 0      # solves that needed the hold start (diagnostic)
 
     # ---- streaming ----------------------------------------------------------------
@@ -150,7 +153,7 @@ class FixedLagSmoother:
         if a == 0:
             m0, P0 = self._prior
         else:
-            sa, SX, SP = self._sol        # a >= sa: window starts never move back
+            sa, SX, SP, _ = self._sol     # a >= sa: window starts never move back
             m0, P0 = SX[a - sa].copy(), SP[a - sa].copy()
         # warm start: the last solution where it reaches, the bridging C-EKF after it
         warm = kin.unwrap_state(self._ext[a - self._base:])
@@ -159,16 +162,15 @@ class FixedLagSmoother:
         F = md.F_steps(tt)
         sols = [ieks(md, tt, ZZ, warm, m0, P0,
                      self.warm_iterations if self._sol is not None else self.iterations, F=F)]
-        per_sample = sols[0][2] / len(tt)
         if (self._sol is not None and self.hold_start
-                and not per_sample <= HOLD_FALLBACK * self._cost_per_sample):
+                and not sols[0][2] / len(tt) <= HOLD_FALLBACK * self._sol[3]):
             # the bridge went astray: the previous solution with its last state held still
             # over the new samples instead
-            sa, SX, _ = self._sol
+            sa, SX = self._sol[:2]
             n_old = sa + len(SX) - a
             hold = warm.copy()
             hold[n_old:] = warm[n_old - 1]
-            hold[n_old:, RATES] = 0.0
+            hold[n_old:, list(kin.RATE_INDICES)] = 0.0
             sols.append(ieks(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F))
             self.n_hold_fallbacks += 1
         # neutral splits of the best warm *fit*: its new second already follows the data
@@ -177,9 +179,8 @@ class FixedLagSmoother:
         sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
                  for c in self.split_starts]
         w, means, covs = combine_minima(sols, self.merge_tol)
-        self._cost_per_sample = min(sol[2] for sol in sols) / len(tt)
-        best = kin.wrap_state(means[0])
-        self._sol = (a, best, covs[0])
+        best = kin.wrap_state(means[0])      # the lowest-J minimum
+        self._sol = (a, best, covs[0], min(sol[2] for sol in sols) / len(tt))
         self._last_solve = float(t[-1])
         # the bridging C-EKF continues from the new solution's end
         self._ekf.x, self._ekf.P = best[-1].copy(), covs[0][-1].copy()

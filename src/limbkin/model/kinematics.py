@@ -42,6 +42,7 @@ PHI1, OMEGA1, ALPHA1, PHI2, OMEGA2, ALPHA2 = range(6)
 STATE_NAMES = ("phi1", "omega1", "alpha1", "phi2", "omega2", "alpha2")
 STATE_UNITS = ("rad", "rad/s", "rad/s^2", "rad", "rad/s", "rad/s^2")
 ANGLE_INDICES = (PHI1, PHI2)
+RATE_INDICES = (OMEGA1, ALPHA1, OMEGA2, ALPHA2)
 
 
 def wrap_angle(a):
