@@ -151,7 +151,7 @@ def test_lag_smoother_from_the_command_line_answers_every_sample(tmp_path):
                  "--lag", "1", "-o", str(est)]) == 0
     rows = est.read_text().splitlines()
     assert len(rows) == len(rec.read_text().splitlines()) and "minor_mode" in rows[0]
-    p = run("estimate", rec, "--method", "lag-smoother", "--lag", "0", "-o", est)
+    p = run("estimate", rec, "--method", "lag-smoother", "--lag=-1", "-o", est)
     assert p.returncode == 2 and "--lag" in p.stderr
 
 
@@ -197,3 +197,26 @@ def test_calibrate_fit_posture_writes_a_prior_the_estimators_read(tmp_path):
 def test_reproduce_rejects_unknown_rows():
     p = run("reproduce", "--table", "5", "--runs", "1", "--methods", "c-erpf,rbpf+walking")
     assert p.returncode == 2 and "rbpf+walking" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_reproduce_passes_the_lag_to_the_lag_smoother_rows(tmp_path, capsys):
+    """`reproduce --lag 0` scores the lag smoother answering within a second: the same as
+    running that estimator with lag_s = 0 on the run's recording, not the default 2 s."""
+    from limbkin.estimators import estimate
+    from limbkin.metrics import evaluate
+    from limbkin.model import LimbModel, with_regimes
+    from limbkin.model.regimes import HUMAN
+    from limbkin.simulate import simulate
+
+    out = tmp_path / "r.json"
+    assert main(["reproduce", "--table", "5", "--runs", "1", "--duration", "8", "--workers", "1",
+                 "--motion", "reaching", "--methods", "lag-smoother+human", "--lag", "0",
+                 "--json", str(out)]) == 0
+    assert "at least 0 s after it" in capsys.readouterr().out
+    got = json.loads(out.read_text())["lag-smoother+human"]["runs"][0]["score"]["phi1"]
+    sensors = LimbModel.preset("I2A")
+    rec = simulate(sensors, 8.0, 50.0, seed=0, motion="reaching")
+    scores = {lag: evaluate(estimate("lag-smoother", with_regimes(sensors, HUMAN), rec.time, rec.Z,
+                                     x0=rec.truth[0], lag_s=lag).mean, rec.truth)["score"]["phi1"]
+              for lag in (0.0, 2.0)}
+    assert got == scores[0.0] and scores[0.0] != scores[2.0]

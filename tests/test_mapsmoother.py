@@ -60,6 +60,33 @@ def test_combine_minima_merges_repeats_and_weights_by_posterior_density():
     assert covs.shape == (2, T, 6, 6)
     np.testing.assert_array_equal(means[0], a)              # the better of the repeats kept
     np.testing.assert_array_equal(means[1], b)
+    # tempered: exp(-J / 4), the same minima
+    wt, mt, _ = combine_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], 0.02, temperature=4.0)
+    np.testing.assert_allclose(wt, [1.0 / (1.0 + np.exp(-0.5)), np.exp(-0.5) / (1.0 + np.exp(-0.5))])
+    np.testing.assert_array_equal(mt, means)
+
+
+def test_mixture_moments_band_weights_change_the_covariance_only():
+    """The covariance with band weights is sum_l bw_l (P_l + d_l d_l^T), d_l = m_l - the
+    mean with the ordinary weights (loops over l and t here, einsum there)."""
+    from limbkin.estimators.rbpf import mixture_moments
+
+    rng = np.random.default_rng(5)
+    L, T = 3, 4
+    means = rng.normal(0.0, 0.3, (L, T, 6))
+    A = rng.normal(0.0, 0.1, (L, T, 6, 6))
+    covs = np.einsum("ltij,ltkj->ltik", A, A) + 1e-3 * np.eye(6)
+    w, bw = np.array([0.9, 0.08, 0.02]), np.array([0.5, 0.3, 0.2])
+    m1, c1, minor1 = mixture_moments(w, means, covs, None)
+    m2, c2, minor2 = mixture_moments(w, means, covs, None, band_w=bw)
+    np.testing.assert_array_equal(m1, m2)
+    np.testing.assert_array_equal(minor1, minor2)
+    for t in range(T):
+        mean = sum(w[l] * means[l, t] for l in range(L))
+        ref = sum(bw[l] * (covs[l, t] + np.outer(means[l, t] - mean, means[l, t] - mean)) for l in range(L))
+        np.testing.assert_allclose(c2[t], ref, rtol=1e-12)
+        ref1 = sum(w[l] * (covs[l, t] + np.outer(means[l, t] - mean, means[l, t] - mean)) for l in range(L))
+        np.testing.assert_allclose(c1[t], ref1, rtol=1e-12)
 
 
 @pytest.mark.slow

@@ -191,7 +191,7 @@ def test_rbpf_compiled_update_equals_numpy_reference(x0):
         RBPF(m, 10, backend="cuda")
 
 
-@pytest.mark.parametrize("method", ["rbpf", "rbpf-smoother", "map-smoother"])
+@pytest.mark.parametrize("method", ["rbpf", "rbpf-smoother", "map-smoother", "lag-smoother"])
 def test_calibrated_sd_scales_only_the_covariance(method):
     """The regime model's sd factors s give cov = diag(s) P diag(s) of the raw mixture P;
     means, weights and everything else unchanged; without factors nothing changes."""

@@ -49,8 +49,9 @@ def _estimator_args(p, seed_help):
                         "every sample kept once; bounded memory): default 300 for the offline "
                         "methods (rbpf-smoother, map-smoother: ~100 MiB per minute otherwise), "
                         "the whole recording for the online filters; 0: the whole recording")
-    p.add_argument("--lag", type=_positive_float, default=2.0, metavar="SECONDS",
-                   help="lag-smoother: answer each sample this many seconds late (default 2)")
+    p.add_argument("--lag", type=_nonnegative_float, default=2.0, metavar="SECONDS",
+                   help="lag-smoother: answer each sample at least this many seconds late, at most "
+                        "one second more (default 2; 0: within a second)")
     p.add_argument("--raw-sd", action="store_true",
                    help="rbpf, rbpf-smoother, map-smoother, lag-smoother: report the mixture's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
@@ -162,7 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "sinusoidal arm motion (harder for the I2A upper-arm/elbow split)")
     r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD or METHOD+human (with "
                    "the human-motion transition); default: ekf, c-ekf, erpf, c-erpf, "
-                   "rbpf+human, rbpf-smoother+human, map-smoother+human")
+                   "rbpf+human, rbpf-smoother+human, map-smoother+human, lag-smoother+human")
+    r.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
+                   help="the lag-smoother rows' delay (default 2; 0: within a second)")
     r.add_argument("--json", help="also write the full results to this JSON file")
 
     pl = sub.add_parser("plot", help="plot an estimate with ±σ bands", **_fmt(
@@ -450,8 +453,8 @@ def cmd_reproduce(a):
         if bad:
             raise InputError(f"--methods: unknown method '{bad[0]}': expected some of {', '.join(METHODS)}")
     res = reproduce(a.table, runs=a.runs, particles=a.particles, seed=a.seed, duration=a.duration,
-                    workers=a.workers, progress=prog, motion=a.motion, methods=methods)
-    print(format_reproduction(a.table, res, a.runs, a.particles, a.motion))
+                    workers=a.workers, progress=prog, motion=a.motion, methods=methods, lag_s=a.lag)
+    print(format_reproduction(a.table, res, a.runs, a.particles, a.motion, a.lag))
     if a.json:
         def conv(o):
             return o.tolist() if hasattr(o, "tolist") else o

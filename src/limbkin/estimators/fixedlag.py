@@ -1,11 +1,14 @@
 """Fixed-lag MAP smoother: every sample's answer ``lag`` seconds late, computed as data arrive.
 
 Why (README, "How late must an answer be?"): on I2A the upper-arm/elbow split of the
-newest sample is poorly pinned down by the past alone -- the multi-start MAP fit of the
-whole past, read at its last sample, was off by 0.3-0.95 of the range at a third of the
-instants on sinusoidal arm motion -- while the same fit read one or two seconds back scored
-phi1 0.05 on reaching and sinusoidal motion, like the offline ``map-smoother``.  A
-monitoring platform can usually wait two seconds; this method is for that case.
+newest sample is poorly pinned down by the past alone, and each second of future pins it
+down better.  Measured with this class (I2A, 10 runs of 50 s per motion, phi1 on reaching /
+sinusoidal motion): a fit's own newest sample (zero delay) 0.103 / 0.107; ``lag_s = 0``
+(each sample answered by the next fit, 0-1 s late) 0.082 / 0.076; ``lag_s = 1`` 0.061 /
+0.052; ``lag_s = 2`` (the default) 0.052 / 0.046; the offline ``map-smoother`` 0.041 /
+0.044.  A monitoring platform can usually wait a second or two; this method is for that
+case.  A sample is answered by the first solve at least ``lag_s`` after it, so its delay
+lies in [lag_s, lag_s + every_s].
 
 Every ``every_s`` seconds, at sample k (time t_k):
 
@@ -42,9 +45,22 @@ Every ``every_s`` seconds, at sample k (time t_k):
 4. the Levenberg-Marquardt IEKS (:func:`~limbkin.estimators.smoothing.ieks`) fits each under
    one Q (the regimes' moment-matched mixture, as ``map-smoother``); the distinct minima
    are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.combine_minima`);
-5. the samples with t <= t_k - lag not yet answered are answered from that mixture: mean,
-   Laplace covariance plus the spread of the minima, ``minor_mode``, the sd factors the
-   regime model carries for ``map-smoother`` (``calibrated_sd``).
+5. the samples with t <= t_k - lag not yet answered are answered from that mixture: the
+   mean (weights exp(-J)), ``minor_mode``, and a covariance -- Laplace covariances plus the
+   spread of the minima about that mean -- with the *tempered* weights
+   exp(-J / ``band_temperature``) (default ``BAND_TEMPERATURE`` = 10), scaled by the sd
+   factors the regime model carries for ``lag-smoother`` (``calibrated_sd``).  Why
+   tempered: J is the cost under one moment-matched Q, an approximate model of movement,
+   and its differences between two splits are overconfident -- with exp(-J) a second
+   minimum 5 units of J worse gets 0.7 % of the mass, and the bands miss the truth in the
+   episodes where that minimum was the right one (reaching, 10 evaluation runs: +-2 sd
+   held phi1 86 % of the time; tempered 89 %, the protocol's 60 % -> 70 %, sinusoidal
+   unchanged at 96 %).  A power posterior (weights exp(-J / tau), as for misspecified
+   models in generalised Bayesian inference) keeps such minima in the bands.  tau was chosen with
+   the sd factors on the training seeds (1000-1003, reaching and sinusoidal motion), as
+   the value whose calibrated bands deviate least from 68 % / 95 % over all six
+   components and both motions (tau 1 / 3 / 10 / 30 / 100: 0.0354 / 0.0333 / 0.0327 /
+   0.0343 / 0.0477, sum of squared deviations); the means are the same for any tau.
 
 At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the
 rest, with less than ``lag`` of future.  Each answer is final when given (no revision).
@@ -70,6 +86,8 @@ from .smoothing import ieks, neutral_split_start
 
 #: the warm fit has failed when its J per sample exceeds this many times the last solve's
 HOLD_FALLBACK = 5.0
+#: the minima's weights for the bands: exp(-J / BAND_TEMPERATURE) (module doc, step 5)
+BAND_TEMPERATURE = 10.0
 
 
 class FixedLagSmoother:
@@ -81,8 +99,10 @@ class FixedLagSmoother:
     def __init__(self, model: LimbModel, *, lag_s: float = 2.0, every_s: float = 1.0,
                  window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
                  warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True,
-                 hold_start: bool = True):
-        for name, v in (("lag", lag_s), ("every", every_s), ("window", window_s)):
+                 hold_start: bool = True, band_temperature: float = BAND_TEMPERATURE):
+        if not (np.isfinite(lag_s) and lag_s >= 0):
+            raise InputError(f"lag: expected a number of seconds >= 0, got {lag_s}")
+        for name, v in (("every", every_s), ("window", window_s)):
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"{name}: expected a positive number of seconds, got {v}")
         if window_s < lag_s + 2.0 * every_s:
@@ -91,6 +111,8 @@ class FixedLagSmoother:
                              f"got {window_s}")
         if int(iterations) < 1 or int(warm_iterations) < 1:
             raise InputError("iterations: expected at least 1")
+        if not (np.isfinite(band_temperature) and band_temperature >= 1.0):
+            raise InputError(f"band_temperature: expected a number >= 1, got {band_temperature}")
         self.model = model
         self.single = replace(model, regimes=None)   # q is the regimes' mixture
         self.lag_s, self.every_s, self.window_s = float(lag_s), float(every_s), float(window_s)
@@ -99,7 +121,8 @@ class FixedLagSmoother:
         self.iterations, self.warm_iterations = int(iterations), int(warm_iterations)
         self.merge_tol = float(merge_tol)
         self.hold_start = bool(hold_start)
-        self.sd_scale = _sd_scale(model, "map-smoother") if calibrated_sd else None
+        self.band_temperature = float(band_temperature)
+        self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._ekf = CEKF(self.single, x0=self.x0)
         self._t, self._z, self._ext, self._ll = [], [], [], []   # buffered from index _base
         self._base = 0            # global index of the first buffered sample
@@ -179,6 +202,7 @@ class FixedLagSmoother:
         sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
                  for c in self.split_starts]
         w, means, covs = combine_minima(sols, self.merge_tol)
+        band_w = combine_minima(sols, self.merge_tol, self.band_temperature)[0]
         best = kin.wrap_state(means[0])      # the lowest-J minimum
         self._sol = (a, best, covs[0], min(sol[2] for sol in sols) / len(tt))
         self._last_solve = float(t[-1])
@@ -188,7 +212,7 @@ class FixedLagSmoother:
             self._ext[j - self._base] = best[j - a]
         # answers
         due = k + 1 if final else self._base + int(np.searchsorted(t, t[-1] - self.lag_s, "right"))
-        out = self._answers(a, due, w, means, covs)
+        out = self._answers(a, due, w, band_w, means, covs)
         self._done = max(self._done, due)
         # drop what no later window or answer needs
         keep = min(a, self._done)
@@ -198,11 +222,11 @@ class FixedLagSmoother:
             self._base = keep
         return out
 
-    def _answers(self, a, due, w, means, covs) -> list[Estimate]:
+    def _answers(self, a, due, w, band_w, means, covs) -> list[Estimate]:
         """Estimates for the waiting samples [_done, due) from the minima of the window
         starting at ``a`` (the mixture's moments, as map-smoother's)."""
         sel = slice(self._done - a, due - a)
-        mean, cov, minor = mixture_moments(w, means[:, sel], covs[:, sel], self.sd_scale)
+        mean, cov, minor = mixture_moments(w, means[:, sel], covs[:, sel], self.sd_scale, band_w)
         b = self._base
         return [Estimate(self._t[j - b], mean[i], cov[i], loglik=float(self._ll[j - b]),
                          n_missing=int(np.sum(~np.isfinite(self._z[j - b]))), minor_mode=minor[i])

@@ -53,14 +53,15 @@ from .smoothing import ieks, neutral_split_start
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
 
 
-def combine_minima(solutions, merge_tol: float):
+def combine_minima(solutions, merge_tol: float, temperature: float = 1.0):
     """The distinct minima among ``solutions`` [(X (T, 6), P (T, 6, 6), J), ...] and their
     weights: returns (weights (L,), means (L, T, 6), covs (L, T, 6, 6)).
 
     By cost, lowest first, a solution is kept unless its phi1 is within ``merge_tol`` rad
     (mean absolute difference) of one already kept (the same minimum reached from two
-    starts counts once); weights are proportional to exp(-J), the posterior density at
-    each minimum.
+    starts counts once); weights are proportional to exp(-J / temperature): with the
+    default 1, the posterior density at each minimum; a larger temperature is the tempered
+    ("power") posterior that ``lag-smoother`` uses for its bands (fixedlag module doc).
     """
     order = sorted(range(len(solutions)), key=lambda k: solutions[k][2])
     kept = []
@@ -70,7 +71,7 @@ def combine_minima(solutions, merge_tol: float):
                for j in kept):
             kept.append(k)
     J = np.array([solutions[k][2] for k in kept], float)
-    w = np.exp(-(J - np.min(J)))
+    w = np.exp(-(J - np.min(J)) / float(temperature))
     return (w / w.sum(), np.array([solutions[k][0] for k in kept]),
             np.array([solutions[k][1] for k in kept]))
 

@@ -226,14 +226,18 @@ def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
     return first_mean, first_cov + 1e-12 * np.eye(6)
 
 
-def mixture_moments(w, means, covs, sd_scale):
+def mixture_moments(w, means, covs, sd_scale, band_w=None):
     """Moments of the mixture with weights ``w`` (L,) of trajectories ``means`` (L, T, 6)
     with Laplace covariances ``covs`` (L, T, 6, 6): (mean (T, 6) wrapped, cov (T, 6, 6) =
     sum w_l (P_l + d_l d_l^T) scaled by the sd factors ``sd_scale`` (or None) as
-    diag(s) P diag(s), ``minor_mode`` (T,) from the trajectories' upper-arm angles)."""
+    diag(s) P diag(s), ``minor_mode`` (T,) from the trajectories' upper-arm angles).
+
+    ``band_w`` (L,): other weights for the covariance only -- the second moment about the
+    same mean, sum band_w_l (P_l + d_l d_l^T) (``lag-smoother``'s tempered weights)."""
     mean = np.einsum("l,lti->ti", w, means)
     d = means - mean
-    cov = np.einsum("l,ltij->tij", w, covs) + np.einsum("l,lti,ltj->tij", w, d, d)
+    bw = w if band_w is None else np.asarray(band_w, float)
+    cov = np.einsum("l,ltij->tij", bw, covs) + np.einsum("l,lti,ltj->tij", bw, d, d)
     sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
     minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(means.shape[1])])
     if sd_scale is not None:

@@ -58,29 +58,33 @@ def table_rows(table: int, methods=None):
     raise ValueError(f"table must be 4 or 5, got {table}")
 
 
-def _one(layout, method, run_seed, duration, rate, particles, backend, motion="protocol"):
+def _one(layout, method, run_seed, duration, rate, particles, backend, motion="protocol", lag_s=None):
     sensors = LimbModel.preset(layout)
     method, _, transition = method.partition("+")
     model = with_regimes(sensors, BUILTIN[transition]) if transition else sensors
     rec = simulate(sensors, duration, rate, seed=run_seed, motion=motion)
+    extra = {"lag_s": lag_s} if lag_s is not None and method == "lag-smoother" else {}
     res = estimate(method, model, rec.time, rec.Z, n_particles=particles, seed=run_seed,
-                   x0=rec.truth[0], backend=backend)
+                   x0=rec.truth[0], backend=backend, **extra)
     return evaluate(res.mean, rec.truth, res.sd)
 
 
 def reproduce(table: int, runs: int = 10, particles: int | None = None, seed: int = 0,
               duration: float = 50.0, rate: float = 50.0, workers: int | None = None,
-              backend: str = "numba", methods=None, progress=None, motion: str = "protocol") -> dict:
-    """Run the study; returns ``{label: {"mean": {metric: (6,)}, "sd": ..., "runs": [...]}}``."""
+              backend: str = "numba", methods=None, progress=None, motion: str = "protocol",
+              lag_s: float | None = None) -> dict:
+    """Run the study; returns ``{label: {"mean": {metric: (6,)}, "sd": ..., "runs": [...]}}``.
+
+    ``lag_s``: the delay of the ``lag-smoother`` rows (default: that method's, 2 s)."""
     rows = table_rows(table, methods)
     jobs = [(label, layout, method, seed + r) for label, layout, method in rows for r in range(runs)]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     if workers == 1:
-        scores = [_one(layout, method, s, duration, rate, particles, backend, motion)
+        scores = [_one(layout, method, s, duration, rate, particles, backend, motion, lag_s)
                   for _, layout, method, s in jobs]
     else:
         with process_pool(workers) as pool:
-            futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend, motion)
+            futs = [pool.submit(_one, layout, method, s, duration, rate, particles, backend, motion, lag_s)
                     for _, layout, method, s in jobs]
             it = futs if progress is None else progress(futs)
             scores = [f.result() for f in it]
@@ -97,7 +101,7 @@ def reproduce(table: int, runs: int = 10, particles: int | None = None, seed: in
 
 
 def format_reproduction(table: int, result: dict, runs: int, particles: int,
-                        motion: str = "protocol") -> str:
+                        motion: str = "protocol", lag_s: float | None = None) -> str:
     """The paper's table layout: per row, published, ours (mean +- sd over runs), coverage.
 
     The published numbers are shown for the paper's protocol motion only.
@@ -126,4 +130,7 @@ def format_reproduction(table: int, result: dict, runs: int, particles: int,
         lines.append(f"{'':<{W}}{'cover 2σ':<10}" + "".join(f"{a:>16.2f}" for a in c2))
     lines.append("score: mean |error| / range of the truth (paper's measure); ± is the sd over "
                  "runs; cover: fraction of samples with the truth inside ±1σ / ±2σ (ideal 0.68 / 0.95)")
+    if any(label.partition("+")[0] == "lag-smoother" for label in result):
+        lines.append(f"lag-smoother: each sample answered by the first fit at least "
+                     f"{2.0 if lag_s is None else lag_s:g} s after it (at most 1 s more)")
     return "\n".join(lines)

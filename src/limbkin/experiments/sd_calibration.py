@@ -3,12 +3,13 @@
 The RBPF methods' raw standard deviations are too small on simulated arm motion (their
 +-1 sd bands held the truth 40-50 % of the time instead of 68 %): the regime model is a
 Gaussian-mixture approximation of movement, and the errors it leaves are heavier-tailed
-than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother`` and
-``map-smoother`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
+than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother``, ``map-smoother``
+and ``lag-smoother`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
 *training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9), and fits
-the factors with :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` is fitted on
-the reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): its raw bands are close to
+the factors with :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` and
+``lag-smoother`` (its default settings: 2 s late, tempered bands) are fitted on the
+reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): map-smoother's raw bands are close to
 nominal there (+-1 sd 0.57-0.62, +-2 sd 0.83-0.92 on the evaluation seeds) and three times
 too narrow on the paper's stop-and-go protocol (0.34 / 0.56), so one factor over all three
 motions would widen the arm-like motions' bands past 80 % to pay for the protocol's; the
@@ -24,7 +25,7 @@ from ..simulate import MOTION_KINDS, simulate
 
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
-METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal")}
+METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal")}
 
 
 def fit_human_sd_scale(regimes: Regimes, seeds=TRAINING_SEEDS, motions=MOTION_KINDS,
