@@ -49,7 +49,7 @@ def _estimator_args(p, seed_help):
                         "every sample kept once; bounded memory): default 300 for the offline "
                         "methods (rbpf-smoother, map-smoother: ~100 MiB per minute otherwise), "
                         "the whole recording for the online filters; 0: the whole recording")
-    p.add_argument("--lag", type=_nonnegative_float, default=2.0, metavar="SECONDS",
+    p.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
                    help="lag-smoother: answer each sample at least this many seconds late, at most "
                         "one second more (default 2; 0: within a second)")
     p.add_argument("--raw-sd", action="store_true",
@@ -92,6 +92,11 @@ def _nonnegative_float(s):
     if not v >= 0:
         raise argparse.ArgumentTypeError(f"expected zero or a positive number, got {v}")
     return v
+
+
+def _lag(a) -> dict:
+    """--lag as an estimator option, only when given (the default lives in FixedLagSmoother)."""
+    return {} if a.lag is None else {"lag_s": a.lag}
 
 
 def _positive_float(s):
@@ -395,7 +400,7 @@ def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
                        a.transition, ess_threshold=a.ess_threshold, resampling_scheme=a.resampling,
                        backend=a.backend, calibrated_sd=not a.raw_sd, window_s=_window(a),
-                       lag_s=a.lag)
+                       **_lag(a))
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -499,7 +504,7 @@ def cmd_batch(a):
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, a.method, n_particles=a.particles, seed=a.seed, workers=a.workers,
                         progress=prog, calibrated_sd=not a.raw_sd, window_s=_window(a),
-                        lag_s=a.lag)
+                        **_lag(a))
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "

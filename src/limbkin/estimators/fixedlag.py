@@ -84,6 +84,8 @@ from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
 
+#: the default delay: a sample is answered by the first solve at least this many seconds after it
+LAG_S = 2.0
 #: the warm fit has failed when its J per sample exceeds this many times the last solve's
 HOLD_FALLBACK = 5.0
 #: the minima's weights for the bands: exp(-J / BAND_TEMPERATURE) (module doc, step 5)
@@ -96,7 +98,7 @@ class FixedLagSmoother:
 
     method = "lag-smoother"
 
-    def __init__(self, model: LimbModel, *, lag_s: float = 2.0, every_s: float = 1.0,
+    def __init__(self, model: LimbModel, *, lag_s: float = LAG_S, every_s: float = 1.0,
                  window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
                  warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True,
                  hold_start: bool = True, band_temperature: float = BAND_TEMPERATURE):

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..batch import process_pool
 from ..estimators import estimate
+from ..estimators.fixedlag import LAG_S
 from ..metrics import evaluate
 from ..model import LimbModel, with_regimes
 from ..model.regimes import BUILTIN
@@ -75,7 +76,7 @@ def reproduce(table: int, runs: int = 10, particles: int | None = None, seed: in
               lag_s: float | None = None) -> dict:
     """Run the study; returns ``{label: {"mean": {metric: (6,)}, "sd": ..., "runs": [...]}}``.
 
-    ``lag_s``: the delay of the ``lag-smoother`` rows (default: that method's, 2 s)."""
+    ``lag_s``: the delay of the ``lag-smoother`` rows (default: that method's, ``LAG_S``)."""
     rows = table_rows(table, methods)
     jobs = [(label, layout, method, seed + r) for label, layout, method in rows for r in range(runs)]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
@@ -132,5 +133,5 @@ def format_reproduction(table: int, result: dict, runs: int, particles: int,
                  "runs; cover: fraction of samples with the truth inside ±1σ / ±2σ (ideal 0.68 / 0.95)")
     if any(label.partition("+")[0] == "lag-smoother" for label in result):
         lines.append(f"lag-smoother: each sample answered by the first fit at least "
-                     f"{2.0 if lag_s is None else lag_s:g} s after it (at most 1 s more)")
+                     f"{LAG_S if lag_s is None else lag_s:g} s after it (at most 1 s more)")
     return "\n".join(lines)
