@@ -167,11 +167,11 @@ def test_lag_smoother_beats_c_erpf_on_arm_motion():
     """I2A, fixed seeds: answered 2 s late, the lag smoother beats the paper's C-ERPF on both
     angles by more than the seed-to-seed spread, on reaching and on sinusoidal motion
     (where every online filter locks onto a wrong split), with rates at or below 0.05.
-    On sinusoidal motion its calibrated +-1 sd / +-2 sd bands (map-smoother's factors,
-    fitted on other seeds) hold the angles 60-80 % / 88-99 % of the time pooled over the
-    runs (the issue's 90-98 % widened for three correlated runs, as for map-smoother).
-    Reaching's bands are short of that (README: 63 % / 86 % over 10 runs; these three
-    runs 54 % / 79 %) and are not asserted."""
+    On sinusoidal motion its calibrated +-1 sd / +-2 sd bands (its own factors and tempered
+    minima, fitted on other seeds) hold the angles 60-80 % / 88-99 % of the time pooled over
+    the runs (the issue's 90-98 % widened for three correlated runs, as for map-smoother;
+    these runs 74 % / 97 %).  Reaching's bands are short of that (README: 65 % / 89 % over
+    10 runs; these three runs 55 % / 84 %) and are not asserted."""
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23))):
         runs = split_runs(("c-erpf", "lag-smoother"), seeds, motion, 30.0)
         s, rates, r = runs["lag-smoother"]

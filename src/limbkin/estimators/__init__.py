@@ -20,7 +20,7 @@ map-       *offline*: the RBPF smoother, then the MAP trajectory under the   bey
 smoother   movement Q searched from several upper-arm/elbow splits; the
            distinct minima weighted by exp(-J) (best on I2A)
 lag-       *fixed lag*: streaming MAP fits of the last 30 s every second,   beyond
-smoother   each sample answered ``lag_s`` (2 s) late
+smoother   each sample answered at least ``lag_s`` (2 s) late
            (:class:`~limbkin.estimators.fixedlag.FixedLagSmoother`)
 ========== ============================================================== =============
 

@@ -44,7 +44,8 @@ Every ``every_s`` seconds, at sample k (time t_k):
    to make the C-EKF and RBPF much worse (README), so the fallback lives here;
 4. the Levenberg-Marquardt IEKS (:func:`~limbkin.estimators.smoothing.ieks`) fits each under
    one Q (the regimes' moment-matched mixture, as ``map-smoother``); the distinct minima
-   are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.combine_minima`);
+   are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.distinct_minima`,
+   :func:`~limbkin.estimators.mapsmoother.minima_weights`);
 5. the samples with t <= t_k - lag not yet answered are answered from that mixture: the
    mean (weights exp(-J)), ``minor_mode``, and a covariance -- Laplace covariances plus the
    spread of the minima about that mean -- with the *tempered* weights
@@ -79,7 +80,7 @@ from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .kalman import CEKF
-from .mapsmoother import combine_minima
+from .mapsmoother import distinct_minima, minima_weights
 from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
@@ -203,10 +204,10 @@ class FixedLagSmoother:
         fit = min(sols, key=lambda s: s[2])[0]
         sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
                  for c in self.split_starts]
-        w, means, covs = combine_minima(sols, self.merge_tol)
-        band_w = combine_minima(sols, self.merge_tol, self.band_temperature)[0]
+        J, means, covs = distinct_minima(sols, self.merge_tol)
+        w, band_w = minima_weights(J), minima_weights(J, self.band_temperature)
         best = kin.wrap_state(means[0])      # the lowest-J minimum
-        self._sol = (a, best, covs[0], min(sol[2] for sol in sols) / len(tt))
+        self._sol = (a, best, covs[0], J[0] / len(tt))
         self._last_solve = float(t[-1])
         # the bridging C-EKF continues from the new solution's end
         self._ekf.x, self._ekf.P = best[-1].copy(), covs[0][-1].copy()

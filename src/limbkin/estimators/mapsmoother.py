@@ -53,15 +53,13 @@ from .smoothing import ieks, neutral_split_start
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
 
 
-def combine_minima(solutions, merge_tol: float, temperature: float = 1.0):
-    """The distinct minima among ``solutions`` [(X (T, 6), P (T, 6, 6), J), ...] and their
-    weights: returns (weights (L,), means (L, T, 6), covs (L, T, 6, 6)).
+def distinct_minima(solutions, merge_tol: float):
+    """The distinct minima among ``solutions`` [(X (T, 6), P (T, 6, 6), J), ...], lowest J
+    first: returns (J (L,), means (L, T, 6), covs (L, T, 6, 6)).
 
     By cost, lowest first, a solution is kept unless its phi1 is within ``merge_tol`` rad
     (mean absolute difference) of one already kept (the same minimum reached from two
-    starts counts once); weights are proportional to exp(-J / temperature): with the
-    default 1, the posterior density at each minimum; a larger temperature is the tempered
-    ("power") posterior that ``lag-smoother`` uses for its bands (fixedlag module doc).
+    starts counts once).
     """
     order = sorted(range(len(solutions)), key=lambda k: solutions[k][2])
     kept = []
@@ -70,10 +68,24 @@ def combine_minima(solutions, merge_tol: float, temperature: float = 1.0):
         if all(np.mean(np.abs(kin.wrap_angle(X[:, 0] - solutions[j][0][:, 0]))) > merge_tol
                for j in kept):
             kept.append(k)
-    J = np.array([solutions[k][2] for k in kept], float)
+    return (np.array([solutions[k][2] for k in kept], float),
+            np.array([solutions[k][0] for k in kept]), np.array([solutions[k][1] for k in kept]))
+
+
+def minima_weights(J, temperature: float = 1.0):
+    """Weights proportional to exp(-J / temperature) of minima with costs ``J``: with the
+    default 1, the posterior density at each minimum; a larger temperature is the tempered
+    ("power") posterior that ``lag-smoother`` uses for its bands (fixedlag module doc)."""
+    J = np.asarray(J, float)
     w = np.exp(-(J - np.min(J)) / float(temperature))
-    return (w / w.sum(), np.array([solutions[k][0] for k in kept]),
-            np.array([solutions[k][1] for k in kept]))
+    return w / w.sum()
+
+
+def combine_minima(solutions, merge_tol: float, temperature: float = 1.0):
+    """:func:`distinct_minima` with their :func:`minima_weights`: returns (weights (L,),
+    means (L, T, 6), covs (L, T, 6, 6))."""
+    J, means, covs = distinct_minima(solutions, merge_tol)
+    return minima_weights(J, temperature), means, covs
 
 
 class MAPSmoother:

@@ -64,7 +64,7 @@ def _one(layout, method, run_seed, duration, rate, particles, backend, motion="p
     method, _, transition = method.partition("+")
     model = with_regimes(sensors, BUILTIN[transition]) if transition else sensors
     rec = simulate(sensors, duration, rate, seed=run_seed, motion=motion)
-    extra = {"lag_s": lag_s} if lag_s is not None and method == "lag-smoother" else {}
+    extra = {} if lag_s is None else {"lag_s": lag_s}     # the other methods ignore it
     res = estimate(method, model, rec.time, rec.Z, n_particles=particles, seed=run_seed,
                    x0=rec.truth[0], backend=backend, **extra)
     return evaluate(res.mean, rec.truth, res.sd)
