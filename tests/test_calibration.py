@@ -94,3 +94,38 @@ def test_sd_calibration_fitted_on_one_recording_holds_on_another():
     assert np.all(np.abs(cover[0] - 0.683) < np.abs(cover[1] - 0.683)), cover
     with pytest.raises(InputError, match="no transition regimes"):
         calibrate_sd(LimbModel.preset("I2A"), [(held.time, held.Z, held.truth)])
+
+
+def test_human_sd_factors_are_fitted_on_each_methods_own_training_runs(monkeypatch):
+    """fit_human_sd_scale trains each method on its own motions (METHOD_MOTIONS) and seeds
+    (METHOD_SEEDS: lag-smoother on 1000-1011, the others on TRAINING_SEEDS), one recording
+    per (motion, seed) simulated with that seed and run with it; ``seeds`` given overrides
+    the seeds of every method.  calibrate_sd is replaced by a recorder (the fit itself is
+    tested above), so this checks which runs each method's factors come from."""
+    import limbkin.experiments.sd_calibration as sc
+    from limbkin.model.regimes import HUMAN
+
+    calls, sims = [], []
+    real_simulate = sc.simulate
+
+    def fake_calibrate(model, recordings, methods, x0_from_reference, seeds):
+        assert x0_from_reference
+        calls.append((methods, list(seeds)))
+        return model
+
+    def short_simulate(sensors, duration, rate, seed, motion):
+        sims.append((motion, seed))
+        return real_simulate(sensors, 1.0, rate, seed=seed, motion=motion)
+
+    monkeypatch.setattr(sc, "calibrate_sd", fake_calibrate)
+    monkeypatch.setattr(sc, "simulate", short_simulate)
+    sc.fit_human_sd_scale(HUMAN)
+    got = {m[0]: s for m, s in calls}
+    assert set(got) == set(sc.SD_SCALE_METHODS)
+    assert got["lag-smoother"] == [s for _ in ("reaching", "sinusoidal") for s in range(1000, 1012)]
+    assert got["map-smoother"] == [s for _ in ("reaching", "sinusoidal") for s in (1000, 1001, 1002, 1003)]
+    assert got["rbpf"] == [s for _ in sc.MOTION_KINDS for s in (1000, 1001, 1002, 1003)]
+    assert len(sims) == len(set(sims))            # each recording simulated once
+    calls.clear()
+    sc.fit_human_sd_scale(HUMAN, seeds=(7, 8))
+    assert {m[0]: s for m, s in calls}["lag-smoother"] == [7, 8, 7, 8]

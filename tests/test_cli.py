@@ -101,7 +101,7 @@ def test_bench_prints_the_figures():
     p = run("bench", "--quick")
     assert p.returncode == 0, p.stderr
     for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF",
-                "roofline", "multiply-adds/s"):
+                "lag-smoother", "wearers per core", "roofline", "multiply-adds/s"):
         assert key in p.stdout
 
 

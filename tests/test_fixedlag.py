@@ -170,8 +170,8 @@ def test_lag_smoother_beats_c_erpf_on_arm_motion():
     On sinusoidal motion its calibrated +-1 sd / +-2 sd bands (its own factors and tempered
     minima, fitted on other seeds) hold the angles 60-80 % / 88-99 % of the time pooled over
     the runs (the issue's 90-98 % widened for three correlated runs, as for map-smoother;
-    these runs 74 % / 97 %).  Reaching's bands are short of that (README: 65 % / 89 % over
-    10 runs; these three runs 55 % / 84 %) and are not asserted."""
+    these runs 76 % / 98 %).  Reaching's bands on these three runs are short of that (59 % /
+    86 %; README: 67 % / 90 % over the 10 evaluation runs) and are not asserted."""
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23))):
         runs = split_runs(("c-erpf", "lag-smoother"), seeds, motion, 30.0)
         s, rates, r = runs["lag-smoother"]

@@ -64,6 +64,25 @@ def test_rts_matches_textbook_smoother_on_linear_gaussian_model(seed):
     np.testing.assert_allclose(Ps, ref_P, rtol=1e-6, atol=1e-12)
 
 
+def test_rts_pseudo_observations_match_the_textbook_smoother_with_extra_rows():
+    """The Levenberg-Marquardt pseudo-observations x_t = xbar_t of variance 1 / damping
+    (the path the IEKS and the bound penalty take: one scalar update per state component
+    inside the compiled pass) equal six more observation rows, identity H, in the
+    textbook smoother; with a quarter of the gyroscope readings missing."""
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 4)
+    Z = Z.copy()
+    Z[np.random.default_rng(0).random(Z.shape) < 0.25] = np.nan
+    c = np.array([0.3, -0.2, 0.5, 0.1, 0.4, -0.6])
+    damping = 4.0
+    ms, Ps, _ = rts_smooth(m, t, Z, X0, m.Q, xbar=np.tile(c, (len(t), 1)), damping=damping)
+    ref_m, ref_P = textbook_rts(m, Z, extra=(np.eye(6), np.full(6, 1.0 / damping), c))
+    np.testing.assert_allclose(ms, ref_m, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(Ps, ref_P, rtol=1e-6, atol=1e-12)
+    plain, _, _ = rts_smooth(m, t, Z, X0, m.Q)
+    assert np.max(np.abs(plain - ms)) > 1e-3          # the rows do move the answer
+
+
 def test_rts_skips_missing_channels_like_a_shorter_observation():
     m = loose_box(gyro_model())
     t, Z = simulate_linear(m, 3)

@@ -12,7 +12,8 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
    worker processes);
 3. the online step at 3000 particles: median and 99th percentile of the time to feed one
    sample;
-4. EKF samples per second;
+4. EKF samples per second, the RBPF's step, and ``lag-smoother``'s computing per second of
+   data (:func:`lag_smoother_seconds`: how many wearers one core follows with it);
 5. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
    the time C-ERPF's per-particle propagation takes (:func:`propagation_ns`) in units of
    that rate, and the arithmetic its generated loop asks for
@@ -213,6 +214,31 @@ def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
     return samples / el / RATE, {"workers": workers, "recordings": k, "seconds": el}
 
 
+def lag_smoother_seconds(duration: float = 60.0, seed: int = 1):
+    """``lag-smoother`` (I2A, human regimes, 2 s late) fed a simulated reaching recording
+    sample by sample: the computing time of each second of data (the pushes of its 50
+    samples, one of which runs the second's fits), for the seconds after its 30 s window has
+    filled (the steady cost), and for those before.  Returns (steady, filling) arrays."""
+    from .estimators import FixedLagSmoother
+    from .model import with_regimes
+    from .model.regimes import HUMAN
+
+    sensors = LimbModel.preset("I2A")
+    rec = simulate(sensors, duration, RATE, seed=seed, motion="reaching")
+    model = with_regimes(sensors, HUMAN)
+    warm = FixedLagSmoother(model, x0=rec.truth[0])          # compiles the kernels
+    for k in range(int(3 * RATE)):
+        warm.push(rec.Z[k], rec.time[k])
+    fl = FixedLagSmoother(model, x0=rec.truth[0])
+    per = np.zeros(int(np.ceil(duration)))
+    for k in range(len(rec.time)):
+        a = time.perf_counter()
+        fl.push(rec.Z[k], rec.time[k])
+        per[min(int(rec.time[k] - rec.time[0]), len(per) - 1)] += time.perf_counter() - a
+    filled = int(fl.window_s) + 1
+    return per[filled:], per[1:filled]
+
+
 def run(quick: bool = False, out=print):
     model = LimbModel.preset("I2A")
     rec = simulate(model, 60.0, RATE, seed=1)
@@ -256,6 +282,11 @@ def run(quick: bool = False, out=print):
     _, per_rb = _steps(rb, rec, 50 if quick else 250, 4)
     out(f"RBPF, 1024 EKFs, human regimes: median {np.median(per_rb) * 1e3:.2f} ms per sample "
         f"({1.0 / np.median(per_rb) / RATE:.1f}x real time)")
+    steady, filling = lag_smoother_seconds(36.0 if quick else 90.0)
+    med = float(np.median(steady))
+    out(f"lag-smoother, human regimes, 2 s late: {med:.3f} s of computing per second of data "
+        f"once its 30 s window has filled (median of {len(steady)} s, worst {steady.max():.3f} s; "
+        f"{np.median(filling):.3f} s while filling), {1.0 / med:.1f} wearers per core")
     peak = vector_peak(reps=200 if quick else 1000)
     ns = propagation_ns(model, rec, reps=100 if quick else 500)
     roots = roots_ns(reps=200 if quick else 1000)
@@ -267,5 +298,5 @@ def run(quick: bool = False, out=print):
         f"(roots and reciprocals alone {roots:.1f} ns, the time of {roots * 1e-9 * peak:.0f})")
     return {"filters": rows, "wearers": w, "online_median_s": float(np.median(per)),
             "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb)),
-            "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
+            "lag_smoother_s_per_s": med, "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
             "roots_ns": roots}

@@ -62,6 +62,9 @@ Every ``every_s`` seconds, at sample k (time t_k):
    the value whose calibrated bands deviate least from 68 % / 95 % over all six
    components and both motions (tau 1 / 3 / 10 / 30 / 100: 0.0354 / 0.0333 / 0.0327 /
    0.0343 / 0.0477, sum of squared deviations); the means are the same for any tau.
+   The factors themselves were then refitted on twelve training seeds (1000-1011, the
+   regimes' own; :mod:`limbkin.experiments.sd_calibration`), tau kept: reaching's +-2 sd
+   band held phi1 89 % -> 90 % of the time, sinusoidal 96 % -> 97 % (2 s late).
 
 At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the
 rest, with less than ``lag`` of future.  Each answer is final when given (no revision).

@@ -47,8 +47,53 @@ from numba import njit
 
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
+from .rbpf import _sandwich
 
 BOUND_VARIANCE = 1e-6
+
+
+@njit(cache=True, inline="always")
+def _matvec(A, x, out):
+    """out = A x (6 x 6 by 6)."""
+    for i in range(6):
+        v = 0.0
+        for j in range(6):
+            v += A[i, j] * x[j]
+        out[i] = v
+
+
+@njit(cache=True)
+def _chol_solve_t(A, B, out):
+    """out = (A^-1 B)^T for SPD A (6x6) by Cholesky; returns False if A is not SPD."""
+    n = 6
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    y = np.empty(n)
+    for c in range(n):
+        for i in range(n):
+            v = B[i, c]
+            for k in range(i):
+                v -= L[i, k] * y[k]
+            y[i] = v / L[i, i]
+        for i in range(n - 1, -1, -1):
+            v = y[i]
+            for k in range(i + 1, n):
+                v -= L[k, i] * y[k]
+            y[i] = v / L[i, i]
+        for i in range(n):
+            out[c, i] = y[i]
+    return True
 
 
 @njit(cache=True)
@@ -61,6 +106,19 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     pseudo-observations of the state (cv = inf: none).  Writes smoothed means ms (T, 6),
     covariances Ps (T, 6, 6) and filtered means mf_out (T, 6); returns log p(Y) of the
     observations Y (pseudo-observations excluded).
+
+    The module docstring's equations written out as loops over the 6 x 6 entries into
+    preallocated work arrays: one scalar Joseph-form update per observed channel,
+    P <- A P A^T + var k k^T with A = I - k h^T computed as M = P - k (h^T P), then
+    M - (M h) k^T + var k k^T; the prediction F P F^T and the backward G (Ps - P-) G^T by
+    the RBPF's in-place sandwich (:func:`limbkin.estimators.rbpf._sandwich`); the backward
+    gain G = P_t F^T (P-_{t+1})^-1 by a Cholesky factorisation of P-_{t+1} (LAPACK's solve
+    if it is not numerically positive definite).
+    Measured (1500 samples, 4 channels and 6 pseudo-observations per sample): 1.3 us per
+    sample against 15 us for the same pass written with NumPy's small-matrix operations
+    (allocation-bound), whose means it matched to 1e-14 there; over whole runs the
+    ``lag-smoother`` answers moved by up to 6e-7 rad (the IEKS's accept / reject steps
+    amplify round-off).  tests/test_smoothing.py compares it with a textbook RTS smoother.
     """
     T, m = Y.shape
     Pp = np.empty((T, 6, 6))
@@ -68,11 +126,24 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     Pf = np.empty((T, 6, 6))
     x = m0.copy()
     P = P0.copy()
+    xn = np.empty(6)
+    W = np.empty((6, 6))                 # scratch of _sandwich
+    none, no_r = np.empty((6, 0)), np.empty(0)
+    Ph = np.empty(6)
+    hP = np.empty(6)
+    k = np.empty(6)
+    M = np.empty((6, 6))
+    Mh = np.empty(6)
+    h = np.empty(6)
     ll = 0.0
     for t in range(T):
         if t > 0:
-            x = F[t] @ x
-            P = F[t] @ P @ F[t].T + np.diag(Qd[t])
+            Ft = F[t]
+            _matvec(Ft, x, xn)
+            x[:] = xn
+            _sandwich(Ft, P, W, none, no_r)            # P <- F P F^T
+            for i in range(6):
+                P[i, i] += Qd[t, i]
         mp[t] = x
         Pp[t] = P
         for r in range(m + 6):
@@ -80,34 +151,79 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
                 y = Y[t, r]
                 if not np.isfinite(y):
                     continue
-                h = H[t, r]
+                for i in range(6):
+                    h[i] = H[t, r, i]
                 var = rv[r]
             else:
                 var = cv[t, r - m]
                 if not np.isfinite(var):
                     continue
                 y = C[t, r - m]
-                h = np.zeros(6)
+                for i in range(6):
+                    h[i] = 0.0
                 h[r - m] = 1.0
-            Ph = P @ h
-            s = h @ Ph + var
-            k = Ph / s
-            e = y - h @ x
-            x = x + k * e
-            A = np.eye(6) - np.outer(k, h)
-            P = A @ P @ A.T + var * np.outer(k, k)
+            s = var
+            e = y
+            for i in range(6):
+                v = 0.0
+                w = 0.0
+                for j in range(6):
+                    v += P[i, j] * h[j]
+                    w += h[j] * P[j, i]
+                Ph[i] = v
+                hP[i] = w
+            for i in range(6):
+                s += h[i] * Ph[i]
+                e -= h[i] * x[i]
+            for i in range(6):
+                k[i] = Ph[i] / s
+                x[i] += k[i] * e
+            # Joseph form: P <- A P A^T + var k k^T, A = I - k h^T
+            for i in range(6):
+                for j in range(6):
+                    M[i, j] = P[i, j] - k[i] * hP[j]
+            _matvec(M, h, Mh)
+            for i in range(6):
+                for j in range(6):
+                    P[i, j] = M[i, j] - Mh[i] * k[j] + var * k[i] * k[j]
             if r < m:
                 ll += -0.5 * (e * e / s + math.log(2.0 * math.pi * s))
-        P = 0.5 * (P + P.T)
+        for i in range(6):
+            for j in range(i + 1, 6):
+                v = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = v
+                P[j, i] = v
         Pf[t] = P
         mf_out[t] = x
         ms[t] = x
         Ps[t] = P
+    G = np.empty((6, 6))
+    D = np.empty((6, 6))
+    B = np.empty((6, 6))
+    dm = np.empty(6)
     for t in range(T - 2, -1, -1):
-        G = np.linalg.solve(Pp[t + 1], F[t + 1] @ Pf[t]).T   # Pf F^T Pp^-1 (symmetric P)
-        ms[t] = mf_out[t] + G @ (ms[t + 1] - mp[t + 1])
-        S = Pf[t] + G @ (Ps[t + 1] - Pp[t + 1]) @ G.T
-        Ps[t] = 0.5 * (S + S.T)
+        F1 = F[t + 1]
+        Pft = Pf[t]
+        for i in range(6):
+            for j in range(6):
+                v = 0.0
+                for l in range(6):
+                    v += F1[i, l] * Pft[l, j]
+                B[i, j] = v
+        if not _chol_solve_t(Pp[t + 1], B, G):
+            G[:, :] = np.linalg.solve(Pp[t + 1], B).T
+        for i in range(6):
+            dm[i] = ms[t + 1, i] - mp[t + 1, i]
+        _matvec(G, dm, xn)
+        for i in range(6):
+            ms[t, i] = mf_out[t, i] + xn[i]
+        for i in range(6):
+            for j in range(6):
+                D[i, j] = Ps[t + 1, i, j] - Pp[t + 1, i, j]
+        _sandwich(G, D, W, none, no_r)                 # D <- G D G^T, symmetric
+        for i in range(6):
+            for j in range(6):
+                Ps[t, i, j] = Pft[i, j] + D[i, j]      # Pf is symmetric: so is Ps
     return ll
 
 

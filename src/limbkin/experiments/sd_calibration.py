@@ -6,15 +6,24 @@ Gaussian-mixture approximation of movement, and the errors it leaves are heavier
 than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother``, ``map-smoother``
 and ``lag-smoother`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
-*training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9), and fits
-the factors with :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` and
+*training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9; for
+``lag-smoother`` 1000-1011, :data:`METHOD_SEEDS`), and fits the factors with
+:func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` and
 ``lag-smoother`` (its default settings: 2 s late, tempered bands) are fitted on the
 reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): map-smoother's raw bands are close to
 nominal there (+-1 sd 0.57-0.62, +-2 sd 0.83-0.92 on the evaluation seeds) and three times
 too narrow on the paper's stop-and-go protocol (0.34 / 0.56), so one factor over all three
 motions would widen the arm-like motions' bands past 80 % to pay for the protocol's; the
-README reports the protocol's coverage as it is.  It takes a few minutes; the result is
-stored in :data:`limbkin.model.regimes.HUMAN`.
+README reports the protocol's coverage as it is.  ``lag-smoother``'s factors come from
+twelve training seeds instead of four: its reaching bands are heavy-tailed (the misses
+come in episodes of a wrong split, so a run's share of misses ranges 0-19 %), and four
+seeds per motion were too few to pin the factor down -- the factor on phi1 moved from
+1.260 (seeds 1000-1003) to 1.262 (1000-1007), 1.327 (1000-1011) and 1.360 (1004-1011
+alone).  The twelve-seed factors hold phi1 on the evaluation seeds 0-9 within +-2 sd 90 %
+of the time on reaching motion (four seeds: 89 %) and 95-97 % on sinusoidal motion (96 %).
+The other methods keep their four-seed factors (refitting them changes their published
+rows; not done).  It takes some ten minutes; the result is stored in
+:data:`limbkin.model.regimes.HUMAN`.
 """
 from __future__ import annotations
 
@@ -26,18 +35,22 @@ from ..simulate import MOTION_KINDS, simulate
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
 METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal")}
+#: the training seeds of a method, where not TRAINING_SEEDS (module doc)
+METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012))}
 
 
-def fit_human_sd_scale(regimes: Regimes, seeds=TRAINING_SEEDS, motions=MOTION_KINDS,
+def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
                        layout: str = "I2A", duration: float = 50.0, rate: float = 50.0) -> Regimes:
     """``regimes`` with sd factors for every method of ``SD_SCALE_METHODS`` fitted on
     simulated training motion (module doc: ``motions``, or the method's own of
-    ``METHOD_MOTIONS``); each run's filter seed is its recording's seed."""
+    ``METHOD_MOTIONS``; ``seeds`` for every method if given, else the method's own of
+    ``METHOD_SEEDS`` or ``TRAINING_SEEDS``); each run's filter seed is its recording's seed."""
     sensors = LimbModel.preset(layout)
     model = with_regimes(sensors, regimes)
     runs = {}                                  # (motion, seed) -> recording, simulated once
     for method in SD_SCALE_METHODS:
-        keys = [(motion, s) for motion in METHOD_MOTIONS.get(method, motions) for s in seeds]
+        own = METHOD_SEEDS.get(method, TRAINING_SEEDS) if seeds is None else seeds
+        keys = [(motion, s) for motion in METHOD_MOTIONS.get(method, motions) for s in own]
         for motion, s in keys:
             if (motion, s) not in runs:
                 r = simulate(sensors, duration, rate, seed=s, motion=motion)

@@ -19,7 +19,8 @@ distribution of S^i.
 to simulated protocol, reaching and sinusoidal motion (seeds 1000-1011, 50 s at 50 Hz; the
 evaluation seeds are 0-9); see the README for how it was measured and when to refit it.
 It carries sd factors for the RBPF methods and the MAP and fixed-lag smoothers
-(:attr:`Regimes.sd_scale`), fitted on seeds 1000-1003 by :mod:`limbkin.experiments.sd_calibration`.
+(:attr:`Regimes.sd_scale`), fitted on seeds 1000-1003 (the fixed-lag smoother's on 1000-1011,
+the regimes' own training seeds) by :mod:`limbkin.experiments.sd_calibration`.
 """
 from __future__ import annotations
 
@@ -149,12 +150,13 @@ HUMAN = Regimes(
              (0.0033012985, 0.13527988, 0.86141882))),
     name="human",
     # sd factors (phi1, omega1, alpha1, phi2, omega2, alpha2): fitted by
-    # limbkin.experiments.sd_calibration.fit_human_sd_scale (training seeds 1000-1003;
-    # map-smoother and lag-smoother on reaching and sinusoidal motion only, see there)
+    # limbkin.experiments.sd_calibration.fit_human_sd_scale (training seeds 1000-1003,
+    # lag-smoother 1000-1011; map-smoother and lag-smoother on reaching and sinusoidal
+    # motion only, see there)
     sd_scale=(("rbpf", (1.87242, 1.75634, 1.64531, 1.84472, 1.65194, 1.5231)),
               ("rbpf-smoother", (2.33013, 2.40488, 1.96797, 2.4797, 2.27714, 1.8005)),
               ("map-smoother", (1.30944, 1.31417, 0.956169, 1.32622, 1.19902, 0.94437)),
-              ("lag-smoother", (1.26023, 1.32355, 0.959596, 1.26873, 1.20633, 0.943294))))
+              ("lag-smoother", (1.327145, 1.392533, 0.963646, 1.326077, 1.279841, 0.943624))))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
 BUILTIN = {"human": HUMAN}
