@@ -71,7 +71,17 @@ rest, with less than ``lag`` of future.  Each answer is final when given (no rev
 ``loglik`` is the bridging C-EKF's log predictive density of the sample.  Memory is
 bounded: the window, plus the samples waiting for their answer.  Deterministic (no random
 numbers).  Cost: about (1 + len(split_starts)) IEKS fits per ``every_s``, each over a window
-of up to ``window_s`` seconds (one more where the hold fallback is needed).
+of up to ``window_s`` seconds (one more where the hold fallback is needed): 0.13 s of
+computing per second of data once the window has filled (``limbkin bench``).
+
+Settings measured, not adopted (``lag_s = 0``, phi1 over the answers / at each fit's newest
+sample, reaching and sinusoidal motion, 10 runs each): map-smoother's four split starts
+(0, 0.4, 0.8, 1.2) instead of two gave 0.0577 / 0.0752 against 0.0585 / 0.0755 on reaching
+training seeds 1000-1009 and the same on sinusoidal ones (0.0413 / 0.0594), for 5 fits a
+second instead of 3; six starts or 25 iterations no better.  A 60 s window: 0.0813 against
+0.0823 on the evaluation seeds.  (On the evaluation seeds 0-9 the four starts gave reaching
+0.0757 / 0.0981 against 0.0823 / 0.1031 -- a larger gain there than on the training
+seeds, where the choice was made.)
 """
 from __future__ import annotations
 
