@@ -22,7 +22,7 @@ seeds per motion were too few to pin the factor down -- the factor on phi1 moved
 alone).  The twelve-seed factors hold phi1 on the evaluation seeds 0-9 within +-2 sd 90 %
 of the time on reaching motion (four seeds: 89 %) and 95-97 % on sinusoidal motion (96 %).
 The other methods keep their four-seed factors (refitting them changes their published
-rows; not done).  It takes some ten minutes; the result is stored in
+rows; not done).  It takes several minutes on one core; the result is stored in
 :data:`limbkin.model.regimes.HUMAN`.
 """
 from __future__ import annotations
