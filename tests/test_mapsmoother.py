@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from limbkin.estimators import MAPSmoother
-from limbkin.estimators.mapsmoother import combine_minima
+from limbkin.estimators.mapsmoother import combine_minima, distinct_minima, minima_weights
 from limbkin.estimators.smoothing import neutral_split_start
 from limbkin.model import LimbModel
 
@@ -60,8 +60,10 @@ def test_combine_minima_merges_repeats_and_weights_by_posterior_density():
     assert covs.shape == (2, T, 6, 6)
     np.testing.assert_array_equal(means[0], a)              # the better of the repeats kept
     np.testing.assert_array_equal(means[1], b)
-    # tempered: exp(-J / 4), the same minima
-    wt, mt, _ = combine_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], 0.02, temperature=4.0)
+    # tempered, as lag-smoother weighs its bands: exp(-J / 4) of the same minima
+    J, mt, _ = distinct_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], 0.02)
+    np.testing.assert_array_equal(J, [10.0, 12.0])
+    wt = minima_weights(J, 4.0)
     np.testing.assert_allclose(wt, [1.0 / (1.0 + np.exp(-0.5)), np.exp(-0.5) / (1.0 + np.exp(-0.5))])
     np.testing.assert_array_equal(mt, means)
 

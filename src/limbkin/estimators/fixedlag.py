@@ -71,8 +71,8 @@ rest, with less than ``lag`` of future.  Each answer is final when given (no rev
 ``loglik`` is the bridging C-EKF's log predictive density of the sample.  Memory is
 bounded: the window, plus the samples waiting for their answer.  Deterministic (no random
 numbers).  Cost: about (1 + len(split_starts)) IEKS fits per ``every_s``, each over a window
-of up to ``window_s`` seconds (one more where the hold fallback is needed): 0.13 s of
-computing per second of data once the window has filled (``limbkin bench``).
+of up to ``window_s`` seconds (one more where the hold fallback is needed): 0.11-0.13 s
+of computing per second of data once the window has filled (``limbkin bench``).
 
 Settings measured, not adopted (``lag_s = 0``, phi1 over the answers / at each fit's newest
 sample, reaching and sinusoidal motion, 10 runs each): map-smoother's four split starts

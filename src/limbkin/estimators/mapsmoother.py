@@ -81,11 +81,11 @@ def minima_weights(J, temperature: float = 1.0):
     return w / w.sum()
 
 
-def combine_minima(solutions, merge_tol: float, temperature: float = 1.0):
-    """:func:`distinct_minima` with their :func:`minima_weights`: returns (weights (L,),
-    means (L, T, 6), covs (L, T, 6, 6))."""
+def combine_minima(solutions, merge_tol: float):
+    """:func:`distinct_minima` with their :func:`minima_weights` exp(-J): returns (weights
+    (L,), means (L, T, 6), covs (L, T, 6, 6))."""
     J, means, covs = distinct_minima(solutions, merge_tol)
-    return minima_weights(J, temperature), means, covs
+    return minima_weights(J), means, covs
 
 
 class MAPSmoother:

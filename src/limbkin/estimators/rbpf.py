@@ -74,7 +74,8 @@ BACKENDS = ("numba", "numpy")
 @njit(cache=True, nogil=True, inline="always")
 def _sandwich(A, Pp, T, K, Rk):
     """In place: Pp <- A Pp A^T + K diag(Rk) K^T (6 x 6, filled symmetrically), each entry
-    accumulated in one sum; K (6, m) may have m = 0.  T is scratch."""
+    accumulated in one sum; K (6, m) may have m = 0.  T is scratch and holds A Pp (of the
+    Pp given) on return (the RTS pass of :mod:`~limbkin.estimators.smoothing` keeps it)."""
     for i in range(6):
         for j in range(6):
             acc = 0.0

@@ -62,11 +62,11 @@ def _matvec(A, x, out):
         out[i] = v
 
 
-@njit(cache=True)
-def _chol_solve_t(A, B, out):
-    """out = (A^-1 B)^T for SPD A (6x6) by Cholesky; returns False if A is not SPD."""
+@njit(cache=True, inline="always")
+def _chol_solve_t(A, B, out, L, y):
+    """out = (A^-1 B)^T for SPD A (6x6) by Cholesky; returns False if A is not SPD.
+    L (6, 6) and y (6,) are scratch (L's lower triangle is written before it is read)."""
     n = 6
-    L = np.zeros((n, n))
     for j in range(n):
         d = A[j, j]
         for k in range(j):
@@ -79,7 +79,6 @@ def _chol_solve_t(A, B, out):
             for k in range(j):
                 v -= L[i, k] * L[j, k]
             L[i, j] = v / L[j, j]
-    y = np.empty(n)
     for c in range(n):
         for i in range(n):
             v = B[i, c]
@@ -113,8 +112,9 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     M - (M h) k^T + var k k^T; the prediction F P F^T and the backward G (Ps - P-) G^T by
     the RBPF's in-place sandwich (:func:`limbkin.estimators.rbpf._sandwich`); the backward
     gain G = P_t F^T (P-_{t+1})^-1 by a Cholesky factorisation of P-_{t+1} (LAPACK's solve
-    if it is not numerically positive definite).
-    Measured (1500 samples, 4 channels and 6 pseudo-observations per sample): 1.3 us per
+    if it is not numerically positive definite), with F P_t the product the prediction
+    formed on the way (kept per sample, not formed again).
+    Measured (1500 samples, 4 channels and 6 pseudo-observations per sample): 1.2 us per
     sample against 15 us for the same pass written with NumPy's small-matrix operations
     (allocation-bound), whose means it matched to 1e-14 there; over whole runs the
     ``lag-smoother`` answers moved by up to 6e-7 rad (the IEKS's accept / reject steps
@@ -124,6 +124,7 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     Pp = np.empty((T, 6, 6))
     mp = np.empty((T, 6))
     Pf = np.empty((T, 6, 6))
+    FPf = np.empty((T, 6, 6))            # F[t] Pf[t-1], the prediction's first product
     x = m0.copy()
     P = P0.copy()
     xn = np.empty(6)
@@ -141,7 +142,8 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
             Ft = F[t]
             _matvec(Ft, x, xn)
             x[:] = xn
-            _sandwich(Ft, P, W, none, no_r)            # P <- F P F^T
+            _sandwich(Ft, P, W, none, no_r)            # P <- F P F^T; W = F P (the old P)
+            FPf[t] = W
             for i in range(6):
                 P[i, i] += Qd[t, i]
         mp[t] = x
@@ -199,19 +201,13 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
         Ps[t] = P
     G = np.empty((6, 6))
     D = np.empty((6, 6))
-    B = np.empty((6, 6))
+    L, yv = np.empty((6, 6)), np.empty(6)     # the Cholesky's scratch
     dm = np.empty(6)
     for t in range(T - 2, -1, -1):
-        F1 = F[t + 1]
         Pft = Pf[t]
-        for i in range(6):
-            for j in range(6):
-                v = 0.0
-                for l in range(6):
-                    v += F1[i, l] * Pft[l, j]
-                B[i, j] = v
-        if not _chol_solve_t(Pp[t + 1], B, G):
-            G[:, :] = np.linalg.solve(Pp[t + 1], B).T
+        # G = Pf F^T (P-)^-1 = ((P-)^-1 F Pf)^T, F Pf kept from the forward pass
+        if not _chol_solve_t(Pp[t + 1], FPf[t + 1], G, L, yv):
+            G[:, :] = np.linalg.solve(Pp[t + 1], FPf[t + 1]).T
         for i in range(6):
             dm[i] = ms[t + 1, i] - mp[t + 1, i]
         _matvec(G, dm, xn)
