@@ -155,6 +155,31 @@ def test_lag_smoother_from_the_command_line_answers_every_sample(tmp_path):
     assert p.returncode == 2 and "--lag" in p.stderr
 
 
+@pytest.mark.parametrize("method", ["map-smoother", "lag-smoother"])
+def test_regime_rounds_reach_the_smoothers_from_the_command_line(tmp_path, method):
+    """--regime-rounds 0 turns the regime refinement off: the answers then equal the
+    estimator's with regime_rounds=0 and differ from the default's; a negative count is a
+    user error (exit 2, the option named)."""
+    from limbkin.estimators import estimate
+    from limbkin.io.csvfiles import read_recording, read_states
+    from limbkin.model import LimbModel, with_regimes
+    from limbkin.model.regimes import HUMAN
+    rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
+    assert main(["simulate", "--motion", "reaching", "--duration", "8", "--seed", "3", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    assert main(["estimate", str(rec), "--method", method, "--transition", "human",
+                 "--regime-rounds", "0", "-o", str(est)]) == 0
+    got = read_states(est)[1]
+    time, Z = read_recording(rec, LimbModel.preset("I2A").channels)
+    human = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    off = estimate(method, human, time, Z, regime_rounds=0)
+    on = estimate(method, human, time, Z)
+    np.testing.assert_allclose(got, off.mean, atol=1e-5)
+    assert np.max(np.abs(on.mean - off.mean)) > 1e-3
+    p = run("estimate", rec, "--method", method, "--regime-rounds=-1", "-o", est)
+    assert p.returncode == 2 and "--regime-rounds" in p.stderr
+
+
 def test_calibrate_fit_q_writes_the_fitted_transition(tmp_path):
     rec, truth, out = (tmp_path / n for n in ("rec.csv", "truth.csv", "cal.toml"))
     main(["simulate", "--motion", "reaching", "--duration", "10", "-o", str(rec), "--truth", str(truth)])

@@ -131,7 +131,9 @@ def test_band_temperature_widens_the_bands_where_fits_disagree_and_keeps_the_mea
     there, on average, they are wider (mass moved towards the other minima, whose distance
     from the mean enters the covariance)."""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
-    rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=1000, motion="reaching")
+    # seed 1001: solves keep several minima after the regime refinement (on seed 1000's
+    # first 12 s the refitted minima merge into one, and no band differs)
+    rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=1001, motion="reaching")
     kw = dict(x0=rec.truth[0], calibrated_sd=False, lag_s=1.0, window_s=6.0)
     one = FixedLagSmoother(model, band_temperature=1.0, **kw).smooth(rec.time, rec.Z)
     hot = FixedLagSmoother(model, band_temperature=30.0, **kw).smooth(rec.time, rec.Z)
@@ -152,6 +154,8 @@ def test_lag_smoother_rejects_bad_settings():
     for bad in (0.5, np.nan):
         with pytest.raises(InputError, match="band_temperature"):
             FixedLagSmoother(m, band_temperature=bad)
+    with pytest.raises(InputError, match="regime_rounds"):
+        FixedLagSmoother(m, regime_rounds=-1)
     with pytest.raises(InputError, match="lag_s seconds late"):
         make_filter("lag-smoother", m)
     s = FixedLagSmoother(m)
@@ -170,8 +174,8 @@ def test_lag_smoother_beats_c_erpf_on_arm_motion():
     On sinusoidal motion its calibrated +-1 sd / +-2 sd bands (its own factors and tempered
     minima, fitted on other seeds) hold the angles 60-80 % / 88-99 % of the time pooled over
     the runs (the issue's 90-98 % widened for three correlated runs, as for map-smoother;
-    these runs 76 % / 98 %).  Reaching's bands on these three runs are short of that (59 % /
-    86 %; README: 67 % / 90 % over the 10 evaluation runs) and are not asserted."""
+    these runs 68 % / 95 %).  Reaching's +-1 sd bands on these three runs are short of that
+    (58 % / 94 %; README: 69 % / 93 % over the 10 evaluation runs) and are not asserted."""
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23))):
         runs = split_runs(("c-erpf", "lag-smoother"), seeds, motion, 30.0)
         s, rates, r = runs["lag-smoother"]
@@ -185,6 +189,36 @@ def test_lag_smoother_beats_c_erpf_on_arm_motion():
             assert np.all((c2 >= 0.88) & (c2 <= 0.99)), c2
 
 
+@pytest.mark.slow
+def test_regime_refinement_helps_on_reaching_and_does_not_hurt_sinusoidal_motion():
+    """Each solve's minima refitted under each step's own Q (the regimes' posterior along
+    the best minimum, module doc step 5) against the search's one moment-matched Q, paired
+    on the same recordings (I2A, 30 s, answers with ``lag_s = 0``, where the split of the
+    newest samples depends most on the motion model).  Reaching holds the arm still between
+    movements, and there the step's own Q keeps the split: phi1's error falls by more than
+    twice the standard error of the paired differences.  Sinusoidal motion never holds
+    still: there it must not be worse by more than that (measured on these seeds: reaching
+    -0.015 +- 0.006, sinusoidal +0.003 +- 0.006)."""
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    for motion in ("reaching", "sinusoidal"):
+        diffs = []
+        for seed in (11, 12, 13, 14, 15, 16):
+            rec = simulate(LimbModel.preset("I2A"), 30.0, 50.0, seed=seed, motion=motion)
+            score = []
+            for rounds in (0, 1):
+                res = FixedLagSmoother(model, x0=rec.truth[0], lag_s=0.0,
+                                       regime_rounds=rounds).smooth(rec.time, rec.Z)
+                e = np.abs(wrap_angle(res.mean[:, 0] - rec.truth[:, 0]))
+                score.append(np.mean(e) / np.ptp(rec.truth[:, 0]))
+            diffs.append(score[1] - score[0])
+        d = np.array(diffs)
+        se = d.std(ddof=1) / np.sqrt(len(d))
+        if motion == "reaching":
+            assert d.mean() < -2 * se, (motion, d)
+        else:
+            assert d.mean() < 2 * se, (motion, d)
+
+
 def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
     """Reaching, training seed 1000: at 10.7 s a fast reach starts (upper-arm acceleration
     ~11 rad/s^2, elbow flexed ~2 rad) and the C-EKF that carries the previous fit over the
@@ -194,17 +228,21 @@ def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
     the new second, the fallback when the warm fit's J per sample jumps -- converges in the
     warm iterations.  With it the first 14 s score as the evaluation runs do, the fallback
     taken once or twice; without it (``hold_start=False``) the same run is lost, which
-    shows the recording exercises the failure."""
+    shows the recording exercises the failure.  Both without the regime refinement (step 5
+    of the module doc): with it the run is not lost even without the hold start (measured
+    0.042 either way), so the failure is shown on the search alone."""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 50.0, 50.0, seed=1000, motion="reaching")
     n = int(14.0 * 50)                     # the first 14 s of the 50 s recording
     time, Z, truth = rec.time[:n], rec.Z[:n], rec.truth[:n]
     scores, fallbacks = {}, {}
     for hold in (True, False):
-        s = FixedLagSmoother(model, x0=truth[0], hold_start=hold)
+        s = FixedLagSmoother(model, x0=truth[0], hold_start=hold, regime_rounds=0)
         res = s.smooth(time, Z)
         e = np.abs(wrap_angle(res.mean[:, 0] - truth[:, 0]))
         scores[hold], fallbacks[hold] = float(np.mean(e) / np.ptp(truth[:, 0])), s.n_hold_fallbacks
     assert scores[True] <= 0.10, scores
     assert 1 <= fallbacks[True] <= 3 and fallbacks[False] == 0, fallbacks
     assert scores[False] > 0.3, scores
+    res = FixedLagSmoother(model, x0=truth[0]).smooth(time, Z)       # the defaults
+    assert np.mean(np.abs(wrap_angle(res.mean[:, 0] - truth[:, 0]))) / np.ptp(truth[:, 0]) <= 0.10

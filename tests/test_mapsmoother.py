@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from limbkin.estimators import MAPSmoother
-from limbkin.estimators.mapsmoother import combine_minima, distinct_minima, minima_weights
-from limbkin.estimators.smoothing import neutral_split_start
+from limbkin.estimators.mapsmoother import distinct_minima, minima_weights, refine_under_regimes
+from limbkin.estimators.smoothing import neutral_split_start, rts_smooth
 from limbkin.model import LimbModel
 
 from test_linear_gaussian import X0, gyro_model, simulate_linear
@@ -47,25 +47,23 @@ def test_neutral_split_start_keeps_the_forearm_and_holds_the_upper_arm():
     np.testing.assert_allclose(low[0, [0, 3]], [0.1, 0.0])
 
 
-def test_combine_minima_merges_repeats_and_weights_by_posterior_density():
+def test_distinct_minima_merge_repeats_and_are_weighted_by_posterior_density():
     T = 20
     P = np.tile(np.eye(6) * 1e-4, (T, 1, 1))
     a = np.zeros((T, 6))
     b = a.copy()
     b[:, 0] = 0.5                                            # another split
     a2 = a + 0.001                                           # the first minimum again
-    w, means, covs = combine_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], merge_tol=0.02)
-    assert len(w) == 2
+    J, means, covs = distinct_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], merge_tol=0.02)
+    np.testing.assert_array_equal(J, [10.0, 12.0])
+    w = minima_weights(J)
     np.testing.assert_allclose(w, [1.0 / (1.0 + np.exp(-2.0)), np.exp(-2.0) / (1.0 + np.exp(-2.0))])
     assert covs.shape == (2, T, 6, 6)
     np.testing.assert_array_equal(means[0], a)              # the better of the repeats kept
     np.testing.assert_array_equal(means[1], b)
     # tempered, as lag-smoother weighs its bands: exp(-J / 4) of the same minima
-    J, mt, _ = distinct_minima([(a2, P, 10.5), (b, P, 12.0), (a, P, 10.0)], 0.02)
-    np.testing.assert_array_equal(J, [10.0, 12.0])
     wt = minima_weights(J, 4.0)
     np.testing.assert_allclose(wt, [1.0 / (1.0 + np.exp(-0.5)), np.exp(-0.5) / (1.0 + np.exp(-0.5))])
-    np.testing.assert_array_equal(mt, means)
 
 
 def test_mixture_moments_band_weights_change_the_covariance_only():
@@ -112,3 +110,47 @@ def test_map_smoother_resolves_the_sinusoidal_split():
     c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
     assert np.all((c1 >= 0.60) & (c1 <= 0.80)), c1
     assert np.all((c2 >= 0.88) & (c2 <= 0.99)), c2
+
+
+def _rts_per_step_q(model, Z, q):
+    """Independent KF + RTS (matrix inverses) with per-step process noise diag(q[t]) on the
+    step t-1 -> t, prior N(X0, Q) at t = 0."""
+    F, R = model.F(0.02), np.diag(model.R_diag)
+    H = model.jacobian(np.zeros(6))[0]
+    x, P = X0.copy(), model.Q.copy()
+    mf, Pf, Pp = [], [], []
+    for t, z in enumerate(Z):
+        if t:
+            x, P = F @ x, F @ P @ F.T + np.diag(q[t])
+        Pp.append(P)
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        x, P = x + K @ (z - H @ x), (np.eye(6) - K @ H) @ P
+        mf.append(x)
+        Pf.append(P)
+    ms, Ps = [mf[-1]], [Pf[-1]]
+    for t in range(len(Z) - 2, -1, -1):
+        G = Pf[t] @ F.T @ np.linalg.inv(Pp[t + 1])
+        ms.insert(0, mf[t] + G @ (ms[0] - F @ mf[t]))
+        Ps.insert(0, Pf[t] + G @ (Ps[0] - Pp[t + 1]) @ G.T)
+    return np.array(ms), np.array(Ps)
+
+
+def test_regime_refinement_on_a_linear_model_is_the_rts_smoother_under_the_posterior_q():
+    """On the linear-Gaussian gyroscope model the refitted minimum is the RTS smoother with
+    each step's process noise sum_k P(r_t = k | X) q_k, the posterior along the minimum it
+    started from (the E step from that minimum, the M step exact for a linear model)."""
+    from test_regimes import TWO
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 5)
+    X, _, _ = rts_smooth(m, t, Z, X0, m.Q)
+    q = TWO.posterior_q(X)
+    assert np.ptp(q[1:, 2]) > 0.1 * q[1:, 2].max()          # the steps' variances differ
+    J, means, covs = refine_under_regimes(m, TWO, t, Z, (np.array([0.0]), X[None], None),
+                                          X0, m.Q, m.F_steps(t), rounds=1, iterations=30)
+    ref_m, ref_P = _rts_per_step_q(m, Z, q)
+    np.testing.assert_allclose(means[0], ref_m, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(covs[0], ref_P, rtol=1e-5, atol=1e-12)
+    # rounds = 0: the minima as given
+    same = refine_under_regimes(m, TWO, t, Z, (np.array([0.0]), X[None], None), X0, m.Q,
+                                m.F_steps(t), rounds=0)
+    assert same[1] is not None and np.array_equal(same[1][0], X)

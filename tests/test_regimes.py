@@ -69,6 +69,48 @@ def test_stationary_distribution_and_moment_matched_q():
     np.testing.assert_allclose(m.q[:3], p @ TWO.q_table(0))
 
 
+def _posteriors_by_enumeration(reg, X):
+    """P(r_t = k | X) for each link by summing over every regime path (K^T of them):
+    P(path) prop. to pi[r_0] prod_t S[r_t-1, r_t] prod_t N(d_t; 0, q[r_t, alpha]),
+    d_t = alpha_t - alpha_t-1 (d_0 = 0) -- the reference for the forward-backward pass."""
+    import itertools
+    T, out = len(X), []
+    for i in (0, 1):
+        q, S, pi = reg.q_table(i)[:, 2], reg.switch_matrix(i), reg.stationary(i)
+        d = np.concatenate([[0.0], np.diff(X[:, 3 * i + 2])])
+        post = np.zeros((T, len(q)))
+        for path in itertools.product(range(len(q)), repeat=T):
+            w = pi[path[0]] * np.prod([S[path[t - 1], path[t]] for t in range(1, T)])
+            w *= np.prod([np.exp(-0.5 * d[t] ** 2 / q[r]) / np.sqrt(q[r]) for t, r in enumerate(path)])
+            post[np.arange(T), path] += w
+        out.append(post / post.sum(axis=1, keepdims=True))
+    return out
+
+
+@pytest.mark.parametrize("reg, T", [(TWO, 8), (HUMAN, 6)])
+def test_regime_posteriors_are_the_sum_over_regime_paths(reg, T):
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((T, 6))
+    X[:, [2, 5]] *= 0.3                      # increments between the regimes' scales
+    got = reg.posteriors(X)
+    for i, want in enumerate(_posteriors_by_enumeration(reg, X)):
+        np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-12)
+    q = reg.posterior_q(X)
+    np.testing.assert_allclose(q[:, :3], want_q := got[0] @ reg.q_table(0))
+    np.testing.assert_allclose(q[:, 3:], got[1] @ reg.q_table(1))
+    assert np.all(want_q > 0)
+
+
+def test_regime_posteriors_find_the_regimes_of_a_simulated_switching_trajectory():
+    """On states drawn from the switching model itself, the posterior puts most of its mass
+    on the regime that drew each step (TWO's two regimes differ 400-fold in alpha variance)."""
+    t, X, lab = _simulate_switching(TWO, 3000, np.random.default_rng(8))
+    for i, post in enumerate(TWO.posteriors(X)):
+        p_true = post[np.arange(1, len(X)), lab[1:, i]]
+        assert np.mean(p_true) > 0.9, (i, np.mean(p_true))
+        assert np.mean(p_true > 0.5) > 0.9
+
+
 @pytest.mark.parametrize("bad, match", [
     (dict(q=(((1, 1, 1),), ((1, 1, -1),)), switch=(((1.0,),), ((1.0,),))), "positive"),
     (dict(q=(((1, 1, 1),), ((1, 1, 1),)), switch=(((0.5,),), ((1.0,),))), "summing to 1"),

@@ -52,6 +52,10 @@ def _estimator_args(p, seed_help):
     p.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
                    help="lag-smoother: answer each sample at least this many seconds late, at most "
                         "one second more (default 2; 0: within a second)")
+    p.add_argument("--regime-rounds", type=_nonnegative_int, default=None, metavar="N",
+                   help="map-smoother, lag-smoother with regimes: rounds of the regime refinement "
+                        "(each step's own Q from the regimes' posterior; default 1, 0: off; "
+                        "README, 'Methods in brief')")
     p.add_argument("--raw-sd", action="store_true",
                    help="rbpf, rbpf-smoother, map-smoother, lag-smoother: report the mixture's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
@@ -62,14 +66,21 @@ def _fmt(description):
                 formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def _positive_int(s):
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {v}")
-    return v
+def _whole_number(least: int, what: str):
+    """An argparse type: a whole number of at least ``least`` (``what`` names the range)."""
+    def parse(s):
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+        if v < least:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {v}")
+        return v
+    return parse
+
+
+_positive_int = _whole_number(1, "a positive number")
+_nonnegative_int = _whole_number(0, "zero or a positive whole number")
 
 
 DEFAULT_OFFLINE_WINDOW = 300.0
@@ -95,8 +106,12 @@ def _nonnegative_float(s):
 
 
 def _lag(a) -> dict:
-    """--lag as an estimator option, only when given (the default lives in FixedLagSmoother)."""
-    return {} if a.lag is None else {"lag_s": a.lag}
+    """--lag and --regime-rounds as estimator options, only when given (the defaults live
+    in FixedLagSmoother and MAPSmoother)."""
+    out = {} if a.lag is None else {"lag_s": a.lag}
+    if getattr(a, "regime_rounds", None) is not None:
+        out["regime_rounds"] = a.regime_rounds
+    return out
 
 
 def _positive_float(s):

@@ -52,7 +52,7 @@ METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother")   # use a posture prior
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
-                    "threads", "calibrated_sd", "lag_s"}
+                    "threads", "calibrated_sd", "lag_s", "regime_rounds"}
 
 
 def _check_options(particle_options):
@@ -68,7 +68,9 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
 
     ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
     ``kernel``, ``backend``, ``threads``, ``calibrated_sd``, ``lag_s`` (the delay of
-    ``lag-smoother``, seconds; ignored by the others).  They tune particle filters
+    ``lag-smoother``, seconds; ignored by the others), ``regime_rounds`` (the regime
+    refinement of ``map-smoother`` and ``lag-smoother``, 0 turns it off; ignored by the
+    others).  They tune particle filters
     only; Kalman filters have none of these parts and accept and ignore them, the RBPF uses
     only ``ess_threshold``, ``backend`` and ``calibrated_sd`` (apply the regime model's sd
     factors, default True) and the point-particle filters ignore ``calibrated_sd``, so one
@@ -90,6 +92,7 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
         return CEKF(model, x0=x0, seed=seed)
     particle_options.pop("calibrated_sd", None)
     particle_options.pop("lag_s", None)
+    particle_options.pop("regime_rounds", None)
     ctor = {"erpf": ERPF, "c-erpf": CERPF, "bootstrap": Bootstrap}.get(key)
     if key in OFFLINE_METHODS:
         raise InputError(f"method '{method}' is offline (it needs the whole recording): use "
@@ -125,17 +128,20 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     key = method.lower()
     if key in LAGGED_METHODS:
         _check_options(particle_options)
-        opts = {k: particle_options[k] for k in ("lag_s", "calibrated_sd") if k in particle_options}
+        opts = {k: particle_options[k] for k in ("lag_s", "calibrated_sd", "regime_rounds")
+                if k in particle_options}
         return FixedLagSmoother(model, x0=x0, **opts).smooth(time, Z, progress)
     if key in OFFLINE_METHODS:
         _check_options(particle_options)
         n = DEFAULT_PARTICLES[key] if n_particles is None else n_particles
         cls = RBPFSmoother if key == "rbpf-smoother" else MAPSmoother
+        extra = ({"regime_rounds": int(particle_options["regime_rounds"])}
+                 if key == "map-smoother" and "regime_rounds" in particle_options else {})
         return cls(model, n, seed=seed, x0=x0,
                             ess_threshold=particle_options.get("ess_threshold", 0.5),
                             backend=particle_options.get("backend", "numba"),
-                            calibrated_sd=bool(particle_options.get("calibrated_sd", True))
-                            ).smooth(time, Z, progress)
+                            calibrated_sd=bool(particle_options.get("calibrated_sd", True)),
+                            **extra).smooth(time, Z, progress)
     flt = make_filter(method, model, n_particles=n_particles, seed=seed, x0=x0, **particle_options)
     return filter(flt, time, Z, progress)
 

@@ -3,12 +3,12 @@
 Why (README, "How late must an answer be?"): on I2A the upper-arm/elbow split of the
 newest sample is poorly pinned down by the past alone, and each second of future pins it
 down better.  Measured with this class (I2A, 10 runs of 50 s per motion, phi1 on reaching /
-sinusoidal motion): a fit's own newest sample (zero delay) 0.103 / 0.107; ``lag_s = 0``
-(each sample answered by the next fit, 0-1 s late) 0.082 / 0.076; ``lag_s = 1`` 0.061 /
-0.052; ``lag_s = 2`` (the default) 0.052 / 0.046; the offline ``map-smoother`` 0.041 /
-0.044.  A monitoring platform can usually wait a second or two; this method is for that
-case.  A sample is answered by the first solve at least ``lag_s`` after it, so its delay
-lies in [lag_s, lag_s + every_s].
+sinusoidal motion): a fit's own newest sample (zero delay) 0.092 / 0.102; ``lag_s = 0``
+(each sample answered by the next fit, 0-1 s late) 0.072 / 0.072; ``lag_s = 1`` 0.050 /
+0.049; ``lag_s = 2`` (the default) 0.041 / 0.043; the offline ``map-smoother`` 0.036 /
+0.040 (both with the regime refinement of step 5).  A monitoring platform can usually
+wait a second or two; this method is for that case.  A sample is answered by the first
+solve at least ``lag_s`` after it, so its delay lies in [lag_s, lag_s + every_s].
 
 Every ``every_s`` seconds, at sample k (time t_k):
 
@@ -46,10 +46,31 @@ Every ``every_s`` seconds, at sample k (time t_k):
    one Q (the regimes' moment-matched mixture, as ``map-smoother``); the distinct minima
    are weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.distinct_minima`,
    :func:`~limbkin.estimators.mapsmoother.minima_weights`);
-5. the samples with t <= t_k - lag not yet answered are answered from that mixture: the
+5. **regime refinement** (``regime_rounds``, default 1; needs the model's regimes): the
+   hold / slow / moving posterior of each step along the best minimum
+   (:meth:`~limbkin.model.regimes.Regimes.posteriors`, the regime chain's forward-backward
+   pass on its angular-acceleration increments) gives each step its own Q, sum_k
+   P(r_t = k | X) q_k (:meth:`~limbkin.model.regimes.Regimes.posterior_q`), and every
+   distinct minimum is refitted under it (``regime_iterations``, 5) -- one round of an EM
+   for the switching model, with the MAP trajectory in place of the state's posterior.
+   Why: one moment-matched Q lets the split drift while the upper arm holds still (its
+   Q allows the acceleration of a movement at every step) and holds a fast movement back;
+   with each step's own Q a hold keeps the split the movement before it set.  Measured
+   with ``lag_s = 0`` (phi1, 10 runs of 50 s each, reaching / sinusoidal): on the
+   training seeds 1000-1009 each fit's newest sample 0.0755 -> 0.0683 / 0.0593 -> 0.0551
+   and the answers 0.0585 -> 0.0513 / 0.0412 -> 0.0411; on the evaluation seeds 0-9
+   0.103 -> 0.092 / 0.107 -> 0.102 and 0.082 -> 0.072 / 0.076 -> 0.072 (README for the
+   default lag).  Two or three rounds, 10 iterations or the posterior's harmonic
+   combination (sum_k P_k / q_k)^-1 were no better on the evaluation seeds (0.089-0.093 /
+   0.102-0.111 at the newest sample).  With the regimes' posterior
+   computed from the *true* trajectory instead (an oracle, causal: forward pass only) the
+   newest samples would score 0.061 / 0.096: what is left is the regime inference.  The
+   search itself (step 4) stays under one Q, as measured (for ``map-smoother``, neutral
+   splits started under the RBPF's regime paths instead were much worse, README);
+6. the samples with t <= t_k - lag not yet answered are answered from that mixture: the
    mean (weights exp(-J)), ``minor_mode``, and a covariance -- Laplace covariances plus the
    spread of the minima about that mean -- with the *tempered* weights
-   exp(-J / ``band_temperature``) (default ``BAND_TEMPERATURE`` = 10), scaled by the sd
+   exp(-J / ``band_temperature``) (default ``BAND_TEMPERATURE`` = 10; J after step 5), scaled by the sd
    factors the regime model carries for ``lag-smoother`` (``calibrated_sd``).  Why
    tempered: J is the cost under one moment-matched Q, an approximate model of movement,
    and its differences between two splits are overconfident -- with exp(-J) a second
@@ -64,18 +85,20 @@ Every ``every_s`` seconds, at sample k (time t_k):
    0.0343 / 0.0477, sum of squared deviations); the means are the same for any tau.
    The factors themselves were then refitted on twelve training seeds (1000-1011, the
    regimes' own; :mod:`limbkin.experiments.sd_calibration`), tau kept: reaching's +-2 sd
-   band held phi1 89 % -> 90 % of the time, sinusoidal 96 % -> 97 % (2 s late).
+   band held phi1 89 % -> 90 % of the time, sinusoidal 96 % -> 97 % (2 s late); and
+   refitted again with step 5 (same seeds, tau kept): 93 % and 97 %.
 
 At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the
 rest, with less than ``lag`` of future.  Each answer is final when given (no revision).
 ``loglik`` is the bridging C-EKF's log predictive density of the sample.  Memory is
 bounded: the window, plus the samples waiting for their answer.  Deterministic (no random
 numbers).  Cost: about (1 + len(split_starts)) IEKS fits per ``every_s``, each over a window
-of up to ``window_s`` seconds (one more where the hold fallback is needed): 0.11-0.13 s
-of computing per second of data once the window has filled (``limbkin bench``).
+of up to ``window_s`` seconds (one more where the hold fallback is needed), and step 5's
+refits: 0.15-0.16 s of computing per second of data once the window has filled
+(``limbkin bench``; 0.11-0.13 s without step 5).
 
-Settings measured, not adopted (``lag_s = 0``, phi1 over the answers / at each fit's newest
-sample, reaching and sinusoidal motion, 10 runs each): map-smoother's four split starts
+Settings measured, not adopted (before step 5; ``lag_s = 0``, phi1 over the answers / at each
+fit's newest sample, reaching and sinusoidal motion, 10 runs each): map-smoother's four split starts
 (0, 0.4, 0.8, 1.2) instead of two gave 0.0577 / 0.0752 against 0.0585 / 0.0755 on reaching
 training seeds 1000-1009 and the same on sinusoidal ones (0.0413 / 0.0594), for 5 fits a
 second instead of 3; six starts or 25 iterations no better.  A 60 s window: 0.0813 against
@@ -93,7 +116,7 @@ from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .kalman import CEKF
-from .mapsmoother import distinct_minima, minima_weights
+from .mapsmoother import REGIME_ROUNDS, distinct_minima, minima_weights, refine_under_regimes
 from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
@@ -102,7 +125,7 @@ from .smoothing import ieks, neutral_split_start
 LAG_S = 2.0
 #: the warm fit has failed when its J per sample exceeds this many times the last solve's
 HOLD_FALLBACK = 5.0
-#: the minima's weights for the bands: exp(-J / BAND_TEMPERATURE) (module doc, step 5)
+#: the minima's weights for the bands: exp(-J / BAND_TEMPERATURE) (module doc, step 6)
 BAND_TEMPERATURE = 10.0
 
 
@@ -115,7 +138,8 @@ class FixedLagSmoother:
     def __init__(self, model: LimbModel, *, lag_s: float = LAG_S, every_s: float = 1.0,
                  window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
                  warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True,
-                 hold_start: bool = True, band_temperature: float = BAND_TEMPERATURE):
+                 hold_start: bool = True, band_temperature: float = BAND_TEMPERATURE,
+                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = 5):
         if not (np.isfinite(lag_s) and lag_s >= 0):
             raise InputError(f"lag: expected a number of seconds >= 0, got {lag_s}")
         for name, v in (("every", every_s), ("window", window_s)):
@@ -127,6 +151,8 @@ class FixedLagSmoother:
                              f"got {window_s}")
         if int(iterations) < 1 or int(warm_iterations) < 1:
             raise InputError("iterations: expected at least 1")
+        if int(regime_rounds) < 0 or int(regime_iterations) < 1:
+            raise InputError("regime_rounds: expected at least 0 (and regime_iterations at least 1)")
         if not (np.isfinite(band_temperature) and band_temperature >= 1.0):
             raise InputError(f"band_temperature: expected a number >= 1, got {band_temperature}")
         self.model = model
@@ -138,6 +164,9 @@ class FixedLagSmoother:
         self.merge_tol = float(merge_tol)
         self.hold_start = bool(hold_start)
         self.band_temperature = float(band_temperature)
+        # the regime refinement needs a regime model (step 5 of the module doc)
+        self.regime_rounds = int(regime_rounds) if model.regimes is not None else 0
+        self.regime_iterations = int(regime_iterations)
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._ekf = CEKF(self.single, x0=self.x0)
         self._t, self._z, self._ext, self._ll = [], [], [], []   # buffered from index _base
@@ -218,9 +247,14 @@ class FixedLagSmoother:
         sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
                  for c in self.split_starts]
         J, means, covs = distinct_minima(sols, self.merge_tol)
+        j_mixture = J[0] / len(tt)       # the hold fallback compares costs under one Q
+        # each step's own Q (module doc, step 5)
+        J, means, covs = refine_under_regimes(md, self.model.regimes, tt, ZZ, (J, means, covs),
+                                              m0, P0, F, self.regime_rounds,
+                                              self.regime_iterations, self.merge_tol)
         w, band_w = minima_weights(J), minima_weights(J, self.band_temperature)
         best = kin.wrap_state(means[0])      # the lowest-J minimum
-        self._sol = (a, best, covs[0], J[0] / len(tt))
+        self._sol = (a, best, covs[0], j_mixture)
         self._last_solve = float(t[-1])
         # the bridging C-EKF continues from the new solution's end
         self._ekf.x, self._ekf.P = best[-1].copy(), covs[0][-1].copy()

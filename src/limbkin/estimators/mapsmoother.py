@@ -21,20 +21,28 @@ the upper arm held still it reaches the truth's basin, and the lower J tells whi
    :func:`~limbkin.estimators.smoothing.neutral_split_start` (its forearm kept, the upper
    arm held still at phi1 = c for each c of ``split_starts``);
 3. keeps the distinct minima (two trajectories whose phi1 differ by less than ``merge_tol``
-   rad on average are one minimum) and weights them by the posterior density at each,
+   rad on average are one minimum) and, for a model with regimes, refits them under each
+   step's own Q, the regimes' posterior along the best minimum
+   (:func:`refine_under_regimes`; ``regime_rounds`` = 1 round of ``regime_iterations`` = 5;
+   0 turns it off): measured on the evaluation seeds 0-9, phi1 0.041 -> 0.036 on reaching,
+   0.044 -> 0.040 on sinusoidal motion and 0.085 -> 0.076 on the protocol (training seeds
+   1000-1009: 0.034 -> 0.030 and 0.026 -> 0.025);
+4. weights the distinct minima by the posterior density at each,
    exp(-J): a minimum 10 units of J above the best carries e^-10 of its mass.  Not by the
    Laplace evidence (density times the volume of the Gauss-Newton covariance): along the
    weakly observed split that volume is large exactly where the data say little; measured
    over 10 seeds (README) it was worse on reaching (phi1 0.061 against 0.041), the same on
-   sinusoidal motion and better only on the stop-and-go protocol (0.070 against 0.085);
-4. reports the mixture of the minima (means; Laplace covariances plus the spread of the
+   sinusoidal motion and better only on the stop-and-go protocol (0.070 against 0.085;
+   these figures from before step 3);
+5. reports the mixture of the minima (means; Laplace covariances plus the spread of the
    means), ``minor_mode`` = the mass away from the heaviest minimum where they disagree on
    phi1 (:func:`~limbkin.estimators.rbpf.minor_mode_mass`), and, where the regime model
    carries them, the calibrated sd (``Regimes.sd_scale`` for ``map-smoother``).
 
 Same seed, same output (the RBPF pass is the only random part).  It needs a transition
 fitted to movement: under the paper's loose Q the MAP trajectory is itself wrong (README).
-Cost: the RBPF smoother plus (K + 1) x ``iterations`` RTS passes.
+Cost: the RBPF smoother plus (K + 1) x ``iterations`` RTS passes, and ``regime_iterations``
+more per distinct minimum.
 """
 from __future__ import annotations
 
@@ -51,6 +59,8 @@ from .smoothing import ieks, neutral_split_start
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
+#: rounds of the regime refinement (:func:`refine_under_regimes`; 0 turns it off)
+REGIME_ROUNDS = 1
 
 
 def distinct_minima(solutions, merge_tol: float):
@@ -72,6 +82,31 @@ def distinct_minima(solutions, merge_tol: float):
             np.array([solutions[k][0] for k in kept]), np.array([solutions[k][1] for k in kept]))
 
 
+def refine_under_regimes(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
+                         rounds: int = 1, iterations: int = 5, merge_tol: float = 0.02):
+    """The regime refinement of ``minima`` (J, means, covs) found under one Q (as
+    :func:`distinct_minima` returns them; returned as they are for ``rounds`` = 0):
+    ``rounds`` times, each step's own per-step variances from the regimes' posterior along
+    the best minimum, q_t = sum_k P(r_t = k | X) q_k (:meth:`Regimes.posterior_q`), and
+    every minimum refitted under them (``iterations`` of the IEKS, ``model``'s F and R);
+    returns (J, means, covs), J under those variances, minima that converge together
+    counted once.
+
+    One round of an EM for the switching model with the MAP trajectory in place of the
+    state's posterior (E: regimes given X; M: X given the per-step Q).  Why: one
+    moment-matched Q lets the upper-arm/elbow split drift while the upper arm holds still,
+    since it allows a movement's change of acceleration at every step, and holds a fast
+    movement back; under each step's own Q a hold keeps the split the movement before it
+    set.  Measured (README, "The upper-arm/elbow split"): ``map-smoother`` phi1 0.041 ->
+    0.036 on reaching and 0.044 -> 0.040 on sinusoidal motion, ``lag-smoother`` 0.052 ->
+    0.041 and 0.046 -> 0.043 (2 s late).  The search for the minima stays under one Q."""
+    for _ in range(int(rounds)):
+        q = regimes.posterior_q(minima[1][0])
+        minima = distinct_minima([ieks(model, time, Z, X, m0, P0, iterations, q=q, F=F)
+                                  for X in minima[1]], merge_tol)
+    return minima
+
+
 def minima_weights(J, temperature: float = 1.0):
     """Weights proportional to exp(-J / temperature) of minima with costs ``J``: with the
     default 1, the posterior density at each minimum; a larger temperature is the tempered
@@ -81,13 +116,6 @@ def minima_weights(J, temperature: float = 1.0):
     return w / w.sum()
 
 
-def combine_minima(solutions, merge_tol: float):
-    """:func:`distinct_minima` with their :func:`minima_weights` exp(-J): returns (weights
-    (L,), means (L, T, 6), covs (L, T, 6, 6))."""
-    J, means, covs = distinct_minima(solutions, merge_tol)
-    return minima_weights(J), means, covs
-
-
 class MAPSmoother:
     """Offline: RBPF smoother, then multi-start IEKS over the upper-arm/elbow split (module doc)."""
 
@@ -95,15 +123,21 @@ class MAPSmoother:
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
                  split_starts=SPLIT_STARTS, iterations: int = 25, merge_tol: float = 0.02,
-                 ess_threshold: float = 0.5, backend: str = "numba", calibrated_sd: bool = True):
+                 ess_threshold: float = 0.5, backend: str = "numba", calibrated_sd: bool = True,
+                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = 5):
         if int(iterations) < 1:
             raise InputError(f"iterations: expected at least 1, got {iterations}")
+        if int(regime_rounds) < 0 or int(regime_iterations) < 1:
+            raise InputError("regime_rounds: expected at least 0 (and regime_iterations at least 1)")
         self.model, self.x0 = model, x0
         self.n_particles, self.seed = int(n_particles), seed
         self.split_starts = tuple(float(c) for c in split_starts)
         self.iterations, self.merge_tol = int(iterations), float(merge_tol)
         self.ess_threshold, self.backend = ess_threshold, backend
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
+        # the regime refinement (step 3) needs a regime model
+        self.regime_rounds = int(regime_rounds) if model.regimes is not None else 0
+        self.regime_iterations = int(regime_iterations)
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
         md = self.model
@@ -118,6 +152,10 @@ class MAPSmoother:
         starts = [start0] + [neutral_split_start(single, start0, c) for c in self.split_starts]
         F = single.F_steps(time)
         sols = [ieks(single, time, Z, X0, m0, P0, self.iterations, F=F) for X0 in starts]
-        w, means, covs = combine_minima(sols, self.merge_tol)
+        J, means, covs = refine_under_regimes(single, md.regimes, time, Z,
+                                              distinct_minima(sols, self.merge_tol), m0, P0, F,
+                                              self.regime_rounds, self.regime_iterations,
+                                              self.merge_tol)
+        w = minima_weights(J)
         return mixture_result(self.method, time, w, means, covs, pre, self.sd_scale,
                               self.n_particles)

@@ -11,8 +11,8 @@ simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at
 :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` and
 ``lag-smoother`` (its default settings: 2 s late, tempered bands) are fitted on the
 reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): map-smoother's raw bands are close to
-nominal there (+-1 sd 0.57-0.62, +-2 sd 0.83-0.92 on the evaluation seeds) and three times
-too narrow on the paper's stop-and-go protocol (0.34 / 0.56), so one factor over all three
+nominal there (angles +-1 sd 0.58-0.60, +-2 sd 0.85-0.91 on the evaluation seeds) and far
+too narrow on the paper's stop-and-go protocol (0.36-0.37 / 0.61), so one factor over all three
 motions would widen the arm-like motions' bands past 80 % to pay for the protocol's; the
 README reports the protocol's coverage as it is.  ``lag-smoother``'s factors come from
 twelve training seeds instead of four: its reaching bands are heavy-tailed (the misses
@@ -21,7 +21,11 @@ seeds per motion were too few to pin the factor down -- the factor on phi1 moved
 1.260 (seeds 1000-1003) to 1.262 (1000-1007), 1.327 (1000-1011) and 1.360 (1004-1011
 alone).  The twelve-seed factors hold phi1 on the evaluation seeds 0-9 within +-2 sd 90 %
 of the time on reaching motion (four seeds: 89 %) and 95-97 % on sinusoidal motion (96 %).
-The other methods keep their four-seed factors (refitting them changes their published
+Both smoothers' factors were refitted (same seeds) when their regime refinement came in
+(:func:`limbkin.estimators.mapsmoother.refine_under_regimes`): phi1's +-2 sd band on the
+evaluation seeds then held 92 % / 95 % (map-smoother, reaching / sinusoidal) and 93 % /
+97 % (lag-smoother) of the time.
+The other methods keep four training seeds (more seeds would change their published
 rows; not done).  It takes several minutes on one core; the result is stored in
 :data:`limbkin.model.regimes.HUMAN`.
 """

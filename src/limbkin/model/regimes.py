@@ -28,9 +28,57 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from numba import njit
+
 from ..errors import InputError
 
 LINKS = ("upper", "forearm")
+
+
+@njit(cache=True)
+def _forward_backward(L, S, p0, post):
+    """Posterior marginals of a Markov chain (switching S, r_0 ~ p0) given per-step
+    likelihoods L (T, K), into ``post`` (T, K): the normalised forward a_t and backward
+    b_t recursions of :meth:`Regimes.posteriors` (compiled loops: about 1 ms for 1500
+    steps, 24 ms as NumPy row operations)."""
+    T, K = L.shape
+    a = np.empty((T, K))
+    p = p0.copy()
+    q = np.empty(K)
+    for t in range(T):
+        if t:
+            for k in range(K):
+                acc = 0.0
+                for j in range(K):
+                    acc += p[j] * S[j, k]
+                q[k] = acc
+        else:
+            q[:] = p
+        tot = 0.0
+        for k in range(K):
+            q[k] *= L[t, k]
+            tot += q[k]
+        for k in range(K):
+            p[k] = q[k] / tot
+            a[t, k] = p[k]
+    b = np.ones(K)
+    c = np.empty(K)
+    for t in range(T - 1, -1, -1):
+        tot = 0.0
+        for k in range(K):
+            post[t, k] = a[t, k] * b[k]
+            tot += post[t, k]
+        for k in range(K):
+            post[t, k] /= tot
+        tot = 0.0
+        for j in range(K):
+            acc = 0.0
+            for k in range(K):
+                acc += S[j, k] * L[t, k] * b[k]
+            c[j] = acc
+            tot += acc
+        for j in range(K):
+            b[j] = c[j] / tot
 
 
 #: estimators whose reported sd a regime model may carry a calibration for
@@ -122,6 +170,43 @@ class Regimes:
         """Moment-matched per-step variances (6,): sum_k pi_k q_k per link."""
         return tuple(float(v) for i in range(2) for v in self.stationary(i) @ self.q_table(i))
 
+    def posteriors(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """Per link, P(r_t = k | trajectory X (T, 6)): the regime chain's forward-backward
+        pass with the angular-acceleration increments of X as its observations.
+
+        For link i, d_t = alpha_t - alpha_{t-1} ~ N(0, q^i_k[alpha]) given r_t = k (the
+        constant-acceleration transition (6)-(8) keeps alpha but for the noise), r_t a
+        Markov chain with switching S^i started from its stationary pi^i (d_0 = 0):
+
+            a_t(k) prop. to N(d_t; 0, q_k) sum_j a_{t-1}(j) S[j, k],
+            b_t(j) prop. to sum_k S[j, k] N(d_{t+1}; 0, q_k) b_{t+1}(k),
+            P(r_t = k | X) prop. to a_t(k) b_t(k).
+
+        Only the accelerations' increments: a MAP trajectory's angle and rate residuals are
+        shrunk to almost nothing by their tiny variances (1e-13 rad^2 per step while holding)
+        and would say "hold" whatever the limb did.  Returns two arrays (T, K_i).
+        """
+        X = np.asarray(X, float)
+        out = []
+        for i in range(2):
+            qa = self.q_table(i)[:, 2]
+            S, p = self.switch_matrix(i), self.stationary(i)
+            d = np.diff(X[:, 3 * i + 2], prepend=X[0, 3 * i + 2])
+            ll = -0.5 * d[:, None] ** 2 / qa - 0.5 * np.log(qa)
+            L = np.exp(ll - ll.max(axis=1, keepdims=True))       # rows scaled to max 1
+            post = np.empty_like(L)
+            _forward_backward(L, S, p, post)
+            out.append(post)
+        return out[0], out[1]
+
+    def posterior_q(self, X) -> np.ndarray:
+        """Per-step variances (T, 6) of a trajectory X: for each step the regimes' variances
+        weighted by their posterior (:meth:`posteriors`), sum_k P(r_t = k | X) q_k per link --
+        the step's own moment-matched Q where :meth:`mixture_q` uses the chain's stationary
+        weights for every step.  Row t is the step t-1 -> t (row 0 is not used)."""
+        pu, pf = self.posteriors(X)
+        return np.concatenate([pu @ self.q_table(0), pf @ self.q_table(1)], axis=1)
+
     def as_toml(self) -> str:
         def mat(m):
             return "[" + ", ".join("[" + ", ".join(f"{v:.8g}" for v in r) + "]" for r in m) + "]"
@@ -155,8 +240,8 @@ HUMAN = Regimes(
     # motion only, see there)
     sd_scale=(("rbpf", (1.87242, 1.75634, 1.64531, 1.84472, 1.65194, 1.5231)),
               ("rbpf-smoother", (2.33013, 2.40488, 1.96797, 2.4797, 2.27714, 1.8005)),
-              ("map-smoother", (1.30944, 1.31417, 0.956169, 1.32622, 1.19902, 0.94437)),
-              ("lag-smoother", (1.327145, 1.392533, 0.963646, 1.326077, 1.279841, 0.943624))))
+              ("map-smoother", (1.26562, 1.482319, 1.002447, 1.270257, 1.360606, 0.974448)),
+              ("lag-smoother", (1.325266, 1.516382, 1.016919, 1.328305, 1.398817, 0.99121))))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
 BUILTIN = {"human": HUMAN}
