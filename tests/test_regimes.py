@@ -72,7 +72,8 @@ def test_stationary_distribution_and_moment_matched_q():
 def _posteriors_by_enumeration(reg, X):
     """P(r_t = k | X) for each link by summing over every regime path (K^T of them):
     P(path) prop. to pi[r_0] prod_t S[r_t-1, r_t] prod_t N(d_t; 0, q[r_t, alpha]),
-    d_t = alpha_t - alpha_t-1 (d_0 = 0) -- the reference for the forward-backward pass."""
+    d_t = alpha_t - alpha_t-1 (d_0 = 0; a step with a missing state contributes 1) -- the
+    reference for the forward-backward pass."""
     import itertools
     T, out = len(X), []
     for i in (0, 1):
@@ -81,7 +82,8 @@ def _posteriors_by_enumeration(reg, X):
         post = np.zeros((T, len(q)))
         for path in itertools.product(range(len(q)), repeat=T):
             w = pi[path[0]] * np.prod([S[path[t - 1], path[t]] for t in range(1, T)])
-            w *= np.prod([np.exp(-0.5 * d[t] ** 2 / q[r]) / np.sqrt(q[r]) for t, r in enumerate(path)])
+            w *= np.prod([np.exp(-0.5 * d[t] ** 2 / q[r]) / np.sqrt(q[r]) if np.isfinite(d[t]) else 1.0
+                          for t, r in enumerate(path)])
             post[np.arange(T), path] += w
         out.append(post / post.sum(axis=1, keepdims=True))
     return out
@@ -99,6 +101,18 @@ def test_regime_posteriors_are_the_sum_over_regime_paths(reg, T):
     np.testing.assert_allclose(q[:, :3], want_q := got[0] @ reg.q_table(0))
     np.testing.assert_allclose(q[:, 3:], got[1] @ reg.q_table(1))
     assert np.all(want_q > 0)
+
+
+def test_regime_posteriors_carry_a_gap_in_the_trajectory_through():
+    """A trajectory with a missing state (a reference with a gap): the two steps touching it
+    carry no evidence, the posteriors stay finite everywhere and equal the enumeration's."""
+    rng = np.random.default_rng(4)
+    X = rng.standard_normal((7, 6)) * 0.3
+    X[3] = np.nan
+    got = HUMAN.posteriors(X)
+    for i, want in enumerate(_posteriors_by_enumeration(HUMAN, X)):
+        assert np.all(np.isfinite(got[i]))
+        np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-12)
 
 
 def test_regime_posteriors_find_the_regimes_of_a_simulated_switching_trajectory():

@@ -184,7 +184,18 @@ class Regimes:
 
         Only the accelerations' increments: a MAP trajectory's angle and rate residuals are
         shrunk to almost nothing by their tiny variances (1e-13 rad^2 per step while holding)
-        and would say "hold" whatever the limb did.  Returns two arrays (T, K_i).
+        and would say "hold" whatever the limb did.  A step whose d_t is not finite (a
+        reference with gaps) carries no evidence: its likelihood is 1 for every regime.
+        Returns two arrays (T, K_i).
+
+        The E step uses the point increments d_t^2, not E[d_t^2] = d_t^2 + Var(d_t) under
+        the state's posterior: measured with the variance added (from the smoother's lag-one
+        cross-covariances), the refinement's gain on arm motion was mostly lost
+        (``lag-smoother --lag 0`` phi1 0.079 / 0.075 on reaching / sinusoidal evaluation
+        seeds, against 0.072 / 0.072 with d_t^2 and 0.082 / 0.076 without the refinement),
+        while on the RepoIMU pendulum it removed the refinement's loss there (IA,
+        ``map-smoother`` with the posture prior, three trials: within 0.0005 of no refinement
+        on phi1, where d_t^2 lost 0.006-0.013; README).
         """
         X = np.asarray(X, float)
         out = []
@@ -193,6 +204,7 @@ class Regimes:
             S, p = self.switch_matrix(i), self.stationary(i)
             d = np.diff(X[:, 3 * i + 2], prepend=X[0, 3 * i + 2])
             ll = -0.5 * d[:, None] ** 2 / qa - 0.5 * np.log(qa)
+            ll[~np.isfinite(d)] = 0.0            # a step with a missing state: no evidence
             L = np.exp(ll - ll.max(axis=1, keepdims=True))       # rows scaled to max 1
             post = np.empty_like(L)
             _forward_backward(L, S, p, post)
