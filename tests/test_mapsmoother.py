@@ -112,29 +112,6 @@ def test_map_smoother_resolves_the_sinusoidal_split():
     assert np.all((c2 >= 0.88) & (c2 <= 0.99)), c2
 
 
-def _rts_per_step_q(model, Z, q):
-    """Independent KF + RTS (matrix inverses) with per-step process noise diag(q[t]) on the
-    step t-1 -> t, prior N(X0, Q) at t = 0."""
-    F, R = model.F(0.02), np.diag(model.R_diag)
-    H = model.jacobian(np.zeros(6))[0]
-    x, P = X0.copy(), model.Q.copy()
-    mf, Pf, Pp = [], [], []
-    for t, z in enumerate(Z):
-        if t:
-            x, P = F @ x, F @ P @ F.T + np.diag(q[t])
-        Pp.append(P)
-        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
-        x, P = x + K @ (z - H @ x), (np.eye(6) - K @ H) @ P
-        mf.append(x)
-        Pf.append(P)
-    ms, Ps = [mf[-1]], [Pf[-1]]
-    for t in range(len(Z) - 2, -1, -1):
-        G = Pf[t] @ F.T @ np.linalg.inv(Pp[t + 1])
-        ms.insert(0, mf[t] + G @ (ms[0] - F @ mf[t]))
-        Ps.insert(0, Pf[t] + G @ (Ps[0] - Pp[t + 1]) @ G.T)
-    return np.array(ms), np.array(Ps)
-
-
 def test_regime_refinement_on_a_linear_model_is_the_rts_smoother_under_the_posterior_q():
     """On the linear-Gaussian gyroscope model the refitted minimum is the RTS smoother with
     each step's process noise sum_k P(r_t = k | X) q_k, the posterior along the minimum it
@@ -147,7 +124,7 @@ def test_regime_refinement_on_a_linear_model_is_the_rts_smoother_under_the_poste
     assert np.ptp(q[1:, 2]) > 0.1 * q[1:, 2].max()          # the steps' variances differ
     J, means, covs = refine_under_regimes(m, TWO, t, Z, (np.array([0.0]), X[None], None),
                                           X0, m.Q, m.F_steps(t), rounds=1, iterations=30)
-    ref_m, ref_P = _rts_per_step_q(m, Z, q)
+    ref_m, ref_P = textbook_rts(m, Z, q=q)
     np.testing.assert_allclose(means[0], ref_m, rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(covs[0], ref_P, rtol=1e-5, atol=1e-12)
     # rounds = 0: the minima as given

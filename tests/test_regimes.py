@@ -94,13 +94,14 @@ def test_regime_posteriors_are_the_sum_over_regime_paths(reg, T):
     rng = np.random.default_rng(3)
     X = rng.standard_normal((T, 6))
     X[:, [2, 5]] *= 0.3                      # increments between the regimes' scales
-    got = reg.posteriors(X)
-    for i, want in enumerate(_posteriors_by_enumeration(reg, X)):
-        np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=1e-12)
+    got, want = reg.posteriors(X), _posteriors_by_enumeration(reg, X)
+    for i in (0, 1):
+        np.testing.assert_allclose(got[i], want[i], rtol=1e-9, atol=1e-12)
+    # each step's Q: the enumeration's posterior weights on the regimes' variances
     q = reg.posterior_q(X)
-    np.testing.assert_allclose(q[:, :3], want_q := got[0] @ reg.q_table(0))
-    np.testing.assert_allclose(q[:, 3:], got[1] @ reg.q_table(1))
-    assert np.all(want_q > 0)
+    np.testing.assert_allclose(q[:, :3], want[0] @ reg.q_table(0), rtol=1e-9)
+    np.testing.assert_allclose(q[:, 3:], want[1] @ reg.q_table(1), rtol=1e-9)
+    assert np.all(q > 0)
 
 
 def test_regime_posteriors_carry_a_gap_in_the_trajectory_through():

@@ -17,9 +17,10 @@ from limbkin.simulate import simulate
 from test_linear_gaussian import X0, gyro_model, simulate_linear
 
 
-def textbook_rts(model, Z, extra=None):
+def textbook_rts(model, Z, extra=None, q=None):
     """Independent KF (simple form, matrix inverses) + RTS, prior N(X0, Q) at t = 0.
-    ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows appended to every sample's observation."""
+    ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows appended to every sample's observation.
+    ``q`` (T, 6): per-step process noise diag(q[t]) on the step t-1 -> t instead of Q."""
     F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
     H = model.jacobian(np.zeros(6))[0]
     if extra is not None:
@@ -30,7 +31,7 @@ def textbook_rts(model, Z, extra=None):
     mf, Pf, mp, Pp = [], [], [], []
     for t, z in enumerate(Z):
         if t:
-            x, P = F @ x, F @ P @ F.T + Q
+            x, P = F @ x, F @ P @ F.T + (Q if q is None else np.diag(q[t]))
         mp.append(x)
         Pp.append(P)
         ok = np.isfinite(z)                       # missing channels: rows left out

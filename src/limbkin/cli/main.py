@@ -105,7 +105,7 @@ def _nonnegative_float(s):
     return v
 
 
-def _lag(a) -> dict:
+def _smoother_options(a) -> dict:
     """--lag and --regime-rounds as estimator options, only when given (the defaults live
     in FixedLagSmoother and MAPSmoother)."""
     out = {} if a.lag is None else {"lag_s": a.lag}
@@ -415,7 +415,7 @@ def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.method, a.particles, a.seed, a.output, a.init_from,
                        a.transition, ess_threshold=a.ess_threshold, resampling_scheme=a.resampling,
                        backend=a.backend, calibrated_sd=not a.raw_sd, window_s=_window(a),
-                       **_lag(a))
+                       **_smoother_options(a))
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -519,7 +519,7 @@ def cmd_batch(a):
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, a.method, n_particles=a.particles, seed=a.seed, workers=a.workers,
                         progress=prog, calibrated_sd=not a.raw_sd, window_s=_window(a),
-                        **_lag(a))
+                        **_smoother_options(a))
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "

@@ -60,9 +60,10 @@ Every ``every_s`` seconds, at sample k (time t_k):
    training seeds 1000-1009 each fit's newest sample 0.0755 -> 0.0683 / 0.0593 -> 0.0551
    and the answers 0.0585 -> 0.0513 / 0.0412 -> 0.0411; on the evaluation seeds 0-9
    0.103 -> 0.092 / 0.107 -> 0.102 and 0.082 -> 0.072 / 0.076 -> 0.072 (README for the
-   default lag).  Two or three rounds, 10 iterations or the posterior's harmonic
-   combination (sum_k P_k / q_k)^-1 were no better on the evaluation seeds (0.089-0.093 /
-   0.102-0.111 at the newest sample).  With the regimes' posterior
+   default lag).  Two or three rounds or 10 iterations moved the newest samples by at most
+   0.003 on reaching and 0.001 on sinusoidal motion, the posterior's harmonic
+   combination (sum_k P_k / q_k)^-1 was worse (evaluation seeds, newest samples: 0.089-0.091
+   / 0.102-0.103 and 0.093 / 0.111 against 0.092 / 0.102); one round of 5 kept.  With the regimes' posterior
    computed from the *true* trajectory instead (an oracle, causal: forward pass only) the
    newest samples would score 0.061 / 0.096: what is left is the regime inference.  The
    search itself (step 4) stays under one Q, as measured (for ``map-smoother``, neutral
@@ -116,7 +117,8 @@ from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .kalman import CEKF
-from .mapsmoother import REGIME_ROUNDS, distinct_minima, minima_weights, refine_under_regimes
+from .mapsmoother import (REGIME_ITERATIONS, REGIME_ROUNDS, distinct_minima, minima_weights,
+                          refine_under_regimes, regime_settings)
 from .rbpf import _sd_scale, mixture_moments, smoother_prior
 from .results import Estimate, FilterResult
 from .smoothing import ieks, neutral_split_start
@@ -139,7 +141,7 @@ class FixedLagSmoother:
                  window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
                  warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True,
                  hold_start: bool = True, band_temperature: float = BAND_TEMPERATURE,
-                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = 5):
+                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = REGIME_ITERATIONS):
         if not (np.isfinite(lag_s) and lag_s >= 0):
             raise InputError(f"lag: expected a number of seconds >= 0, got {lag_s}")
         for name, v in (("every", every_s), ("window", window_s)):
@@ -151,8 +153,6 @@ class FixedLagSmoother:
                              f"got {window_s}")
         if int(iterations) < 1 or int(warm_iterations) < 1:
             raise InputError("iterations: expected at least 1")
-        if int(regime_rounds) < 0 or int(regime_iterations) < 1:
-            raise InputError("regime_rounds: expected at least 0 (and regime_iterations at least 1)")
         if not (np.isfinite(band_temperature) and band_temperature >= 1.0):
             raise InputError(f"band_temperature: expected a number >= 1, got {band_temperature}")
         self.model = model
@@ -164,9 +164,8 @@ class FixedLagSmoother:
         self.merge_tol = float(merge_tol)
         self.hold_start = bool(hold_start)
         self.band_temperature = float(band_temperature)
-        # the regime refinement needs a regime model (step 5 of the module doc)
-        self.regime_rounds = int(regime_rounds) if model.regimes is not None else 0
-        self.regime_iterations = int(regime_iterations)
+        self.regime_rounds, self.regime_iterations = regime_settings(model, regime_rounds,
+                                                                     regime_iterations)   # step 5
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._ekf = CEKF(self.single, x0=self.x0)
         self._t, self._z, self._ext, self._ll = [], [], [], []   # buffered from index _base

@@ -59,8 +59,9 @@ from .smoothing import ieks, neutral_split_start
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
-#: rounds of the regime refinement (:func:`refine_under_regimes`; 0 turns it off)
-REGIME_ROUNDS = 1
+#: rounds of the regime refinement (:func:`refine_under_regimes`; 0 turns it off) and the
+#: IEKS iterations of each round's refits
+REGIME_ROUNDS, REGIME_ITERATIONS = 1, 5
 
 
 def distinct_minima(solutions, merge_tol: float):
@@ -82,8 +83,17 @@ def distinct_minima(solutions, merge_tol: float):
             np.array([solutions[k][0] for k in kept]), np.array([solutions[k][1] for k in kept]))
 
 
+def regime_settings(model: LimbModel, rounds, iterations) -> tuple[int, int]:
+    """The refinement's (rounds, iterations) for an estimator of ``model``, validated;
+    rounds is 0 for a model without regimes (nothing to refine under)."""
+    if int(rounds) < 0 or int(iterations) < 1:
+        raise InputError("regime_rounds: expected at least 0 (and regime_iterations at least 1)")
+    return (int(rounds) if model.regimes is not None else 0), int(iterations)
+
+
 def refine_under_regimes(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
-                         rounds: int = 1, iterations: int = 5, merge_tol: float = 0.02):
+                         rounds: int = REGIME_ROUNDS, iterations: int = REGIME_ITERATIONS,
+                         merge_tol: float = 0.02):
     """The regime refinement of ``minima`` (J, means, covs) found under one Q (as
     :func:`distinct_minima` returns them; returned as they are for ``rounds`` = 0):
     ``rounds`` times, each step's own per-step variances from the regimes' posterior along
@@ -124,20 +134,17 @@ class MAPSmoother:
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
                  split_starts=SPLIT_STARTS, iterations: int = 25, merge_tol: float = 0.02,
                  ess_threshold: float = 0.5, backend: str = "numba", calibrated_sd: bool = True,
-                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = 5):
+                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = REGIME_ITERATIONS):
         if int(iterations) < 1:
             raise InputError(f"iterations: expected at least 1, got {iterations}")
-        if int(regime_rounds) < 0 or int(regime_iterations) < 1:
-            raise InputError("regime_rounds: expected at least 0 (and regime_iterations at least 1)")
         self.model, self.x0 = model, x0
         self.n_particles, self.seed = int(n_particles), seed
         self.split_starts = tuple(float(c) for c in split_starts)
         self.iterations, self.merge_tol = int(iterations), float(merge_tol)
         self.ess_threshold, self.backend = ess_threshold, backend
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
-        # the regime refinement (step 3) needs a regime model
-        self.regime_rounds = int(regime_rounds) if model.regimes is not None else 0
-        self.regime_iterations = int(regime_iterations)
+        self.regime_rounds, self.regime_iterations = regime_settings(model, regime_rounds,
+                                                                     regime_iterations)   # step 3
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
         md = self.model
