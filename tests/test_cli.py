@@ -101,7 +101,7 @@ def test_bench_prints_the_figures():
     p = run("bench", "--quick")
     assert p.returncode == 0, p.stderr
     for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF",
-                "lag-smoother", "wearers per core", "roofline", "multiply-adds/s"):
+                "lag-smoother", "refit-filter", "wearers per core", "roofline", "multiply-adds/s"):
         assert key in p.stdout
 
 
@@ -153,6 +153,30 @@ def test_lag_smoother_from_the_command_line_answers_every_sample(tmp_path):
     assert len(rows) == len(rec.read_text().splitlines()) and "minor_mode" in rows[0]
     p = run("estimate", rec, "--method", "lag-smoother", "--lag=-1", "-o", est)
     assert p.returncode == 2 and "--lag" in p.stderr
+
+
+def test_refit_filter_from_the_command_line_takes_every(tmp_path):
+    """--method refit-filter answers every sample; --every reaches it (the answers equal
+    the estimator's with that every_s and differ from the default's); --every 0 is a user
+    error (exit 2, the option named)."""
+    from limbkin.estimators import estimate
+    from limbkin.io.csvfiles import read_recording, read_states
+    from limbkin.model import LimbModel, with_regimes
+    from limbkin.model.regimes import HUMAN
+    rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
+    assert main(["simulate", "--motion", "reaching", "--duration", "6", "--seed", "2", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    assert main(["estimate", str(rec), "--method", "refit-filter", "--transition", "human",
+                 "--every", "1", "-o", str(est)]) == 0
+    got = read_states(est)[1]
+    time, Z = read_recording(rec, LimbModel.preset("I2A").channels)
+    human = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    assert got.shape == (len(time), 6)
+    np.testing.assert_allclose(got, estimate("refit-filter", human, time, Z, every_s=1.0).mean,
+                               atol=1e-5)
+    assert np.max(np.abs(got - estimate("refit-filter", human, time, Z).mean)) > 1e-3
+    p = run("estimate", rec, "--method", "refit-filter", "--every", "0", "-o", est)
+    assert p.returncode == 2 and "--every" in p.stderr
 
 
 @pytest.mark.parametrize("method", ["map-smoother", "lag-smoother"])

@@ -158,12 +158,17 @@ def test_lag_smoother_rejects_bad_settings():
         FixedLagSmoother(m, regime_rounds=-1)
     with pytest.raises(InputError, match="lag_s seconds late"):
         make_filter("lag-smoother", m)
-    s = FixedLagSmoother(m)
+    check_rejects_bad_samples(FixedLagSmoother(m).push, m.n_obs)
+
+
+def check_rejects_bad_samples(feed, n_obs):
+    """``feed(z, time)`` of a fresh streaming estimator: an observation of the wrong length
+    and a time that does not increase are user errors (InputError naming them)."""
     with pytest.raises(InputError, match="observation has 3 values"):
-        s.push(np.zeros(3), 0.0)
-    s.push(np.zeros(m.n_obs), 0.0)
+        feed(np.zeros(3), 0.0)
+    feed(np.zeros(n_obs), 0.0)
     with pytest.raises(InputError, match="time must increase"):
-        s.push(np.zeros(m.n_obs), 0.0)
+        feed(np.zeros(n_obs), 0.0)
 
 
 @pytest.mark.slow

@@ -12,8 +12,10 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
    worker processes);
 3. the online step at 3000 particles: median and 99th percentile of the time to feed one
    sample;
-4. EKF samples per second, the RBPF's step, and ``lag-smoother``'s computing per second of
-   data (:func:`lag_smoother_seconds`: how many wearers one core follows with it);
+4. EKF samples per second, the RBPF's step, and the computing per second of data of
+   ``lag-smoother`` and ``refit-filter`` (:func:`streaming_seconds`: how many wearers one
+   core follows with them), with the refit filter's time per sample (a sample that runs
+   a fit takes far longer than the others);
 5. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
    the time C-ERPF's per-particle propagation takes (:func:`propagation_ns`) in units of
    that rate, and the arithmetic its generated loop asks for
@@ -214,29 +216,41 @@ def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
     return samples / el / RATE, {"workers": workers, "recordings": k, "seconds": el}
 
 
-def lag_smoother_seconds(duration: float = 60.0, seed: int = 1):
-    """``lag-smoother`` (I2A, human regimes, 2 s late) fed a simulated reaching recording
-    sample by sample: the computing time of each second of data (the pushes of its 50
-    samples, one of which runs the second's fits), for the seconds after its 30 s window has
-    filled (the steady cost), and for those before.  Returns (steady, filling) arrays."""
-    from .estimators import FixedLagSmoother
+def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed: int = 1):
+    """``lag-smoother`` (I2A, human regimes, 2 s late) or ``refit-filter`` fed a simulated
+    reaching recording sample by sample: the computing time of each second of data (the
+    pushes or steps of its 50 samples, some of which run the fits), for the seconds after
+    the 30 s window has filled (the steady cost), and for those before; and each sample's
+    own time in the steady part (the refit filter's samples that run a fit take longest).
+    Returns (steady, filling, per-sample steady) arrays."""
+    from .estimators import FixedLagSmoother, RefitFilter
     from .model import with_regimes
     from .model.regimes import HUMAN
 
     sensors = LimbModel.preset("I2A")
     rec = simulate(sensors, duration, RATE, seed=seed, motion="reaching")
     model = with_regimes(sensors, HUMAN)
-    warm = FixedLagSmoother(model, x0=rec.truth[0])          # compiles the kernels
+    if method == "lag-smoother":
+        def make():
+            s = FixedLagSmoother(model, x0=rec.truth[0])
+            return s.push, s.window_s
+    else:
+        def make():
+            s = RefitFilter(model, x0=rec.truth[0])
+            return s.step, s._core.window_s
+    feed, _ = make()                           # compiles the kernels
     for k in range(int(3 * RATE)):
-        warm.push(rec.Z[k], rec.time[k])
-    fl = FixedLagSmoother(model, x0=rec.truth[0])
+        feed(rec.Z[k], rec.time[k])
+    feed, window_s = make()
     per = np.zeros(int(np.ceil(duration)))
+    each = np.zeros(len(rec.time))
     for k in range(len(rec.time)):
         a = time.perf_counter()
-        fl.push(rec.Z[k], rec.time[k])
-        per[min(int(rec.time[k] - rec.time[0]), len(per) - 1)] += time.perf_counter() - a
-    filled = int(fl.window_s) + 1
-    return per[filled:], per[1:filled]
+        feed(rec.Z[k], rec.time[k])
+        each[k] = time.perf_counter() - a
+        per[min(int(rec.time[k] - rec.time[0]), len(per) - 1)] += each[k]
+    filled = int(window_s) + 1
+    return per[filled:], per[1:filled], each[rec.time - rec.time[0] >= filled]
 
 
 def run(quick: bool = False, out=print):
@@ -282,11 +296,17 @@ def run(quick: bool = False, out=print):
     _, per_rb = _steps(rb, rec, 50 if quick else 250, 4)
     out(f"RBPF, 1024 EKFs, human regimes: median {np.median(per_rb) * 1e3:.2f} ms per sample "
         f"({1.0 / np.median(per_rb) / RATE:.1f}x real time)")
-    steady, filling = lag_smoother_seconds(36.0 if quick else 90.0)
+    steady, filling, _ = streaming_seconds("lag-smoother", 36.0 if quick else 90.0)
     med = float(np.median(steady))
     out(f"lag-smoother, human regimes, 2 s late: {med:.3f} s of computing per second of data "
         f"once its 30 s window has filled (median of {len(steady)} s, worst {steady.max():.3f} s; "
         f"{np.median(filling):.3f} s while filling), {1.0 / med:.1f} wearers per core")
+    rsteady, rfilling, each = streaming_seconds("refit-filter", 36.0 if quick else 90.0)
+    rmed = float(np.median(rsteady))
+    out(f"refit-filter, human regimes, each sample at once: {rmed:.3f} s of computing per second "
+        f"of data once its window has filled (worst {rsteady.max():.3f} s; {np.median(rfilling):.3f} s "
+        f"while filling), {1.0 / rmed:.1f} wearers per core; one sample: median "
+        f"{np.median(each) * 1e3:.2f} ms, a sample that runs the fit up to {each.max() * 1e3:.0f} ms")
     peak = vector_peak(reps=200 if quick else 1000)
     ns = propagation_ns(model, rec, reps=100 if quick else 500)
     roots = roots_ns(reps=200 if quick else 1000)
@@ -298,5 +318,6 @@ def run(quick: bool = False, out=print):
         f"(roots and reciprocals alone {roots:.1f} ns, the time of {roots * 1e-9 * peak:.0f})")
     return {"filters": rows, "wearers": w, "online_median_s": float(np.median(per)),
             "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb)),
-            "lag_smoother_s_per_s": med, "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
+            "lag_smoother_s_per_s": med, "refit_filter_s_per_s": rmed,
+            "refit_filter_worst_sample_s": float(each.max()), "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
             "roots_ns": roots}

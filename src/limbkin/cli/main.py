@@ -28,7 +28,9 @@ METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; 
                "PF over transition regimes, use with --transition human) | rbpf-smoother | "
                "map-smoother (offline, over the whole recording, with --transition human; "
                "map-smoother: best on I2A arm motion) | lag-smoother (streaming MAP fits, each "
-               "sample answered --lag seconds late; with --transition human)")
+               "sample answered --lag seconds late; with --transition human) | refit-filter (online: "
+               "a C-EKF re-anchored by those fits every --every seconds, each sample answered at once; "
+               "with --transition human)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
 TRANSITIONS = ("layout", "human")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
@@ -52,12 +54,15 @@ def _estimator_args(p, seed_help):
     p.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
                    help="lag-smoother: answer each sample at least this many seconds late, at most "
                         "one second more (default 2; 0: within a second)")
+    p.add_argument("--every", type=_positive_float, default=None, metavar="SECONDS",
+                   help="lag-smoother, refit-filter: seconds between the fits of the last 30 s "
+                        "(default 1 and 0.5; fewer fits cost less and answer worse)")
     p.add_argument("--regime-rounds", type=_nonnegative_int, default=None, metavar="N",
-                   help="map-smoother, lag-smoother with regimes: rounds of the regime refinement "
+                   help="map-smoother, lag-smoother, refit-filter with regimes: rounds of the regime refinement "
                         "(each step's own Q from the regimes' posterior; default 1, 0: off; "
                         "README, 'Methods in brief')")
     p.add_argument("--raw-sd", action="store_true",
-                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother: report the mixture's own sd, without the motion "
+                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother, refit-filter: report the method's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
 
 
@@ -106,9 +111,11 @@ def _nonnegative_float(s):
 
 
 def _smoother_options(a) -> dict:
-    """--lag and --regime-rounds as estimator options, only when given (the defaults live
-    in FixedLagSmoother and MAPSmoother)."""
+    """--lag, --every and --regime-rounds as estimator options, only when given (the
+    defaults live in FixedLagSmoother, RefitFilter and MAPSmoother)."""
     out = {} if a.lag is None else {"lag_s": a.lag}
+    if getattr(a, "every", None) is not None:
+        out["every_s"] = a.every
     if getattr(a, "regime_rounds", None) is not None:
         out["regime_rounds"] = a.regime_rounds
     return out
@@ -183,7 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "sinusoidal arm motion (harder for the I2A upper-arm/elbow split)")
     r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD or METHOD+human (with "
                    "the human-motion transition); default: ekf, c-ekf, erpf, c-erpf, "
-                   "rbpf+human, rbpf-smoother+human, map-smoother+human, lag-smoother+human")
+                   "rbpf+human, refit-filter+human, rbpf-smoother+human, map-smoother+human, "
+                   "lag-smoother+human")
     r.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
                    help="the lag-smoother rows' delay (default 2; 0: within a second)")
     r.add_argument("--json", help="also write the full results to this JSON file")

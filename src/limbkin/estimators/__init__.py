@@ -22,6 +22,9 @@ smoother   movement Q searched from several upper-arm/elbow splits; the
 lag-       *fixed lag*: streaming MAP fits of the last 30 s every second,   beyond
 smoother   each sample answered at least ``lag_s`` (2 s) late
            (:class:`~limbkin.estimators.fixedlag.FixedLagSmoother`)
+refit-     online: a C-EKF re-anchored every 0.5 s by the lag smoother's    beyond
+filter     fit of the last 30 s; each sample answered at once
+           (:class:`~limbkin.estimators.refit.RefitFilter`)
 ========== ============================================================== =============
 
 ``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
@@ -42,17 +45,19 @@ from .results import Estimate, FilterResult
 from .rbpf import RBPF, RBPFSmoother
 from .mapsmoother import MAPSmoother
 from .fixedlag import FixedLagSmoother
+from .refit import RefitFilter
 
-ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf")
+ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf", "refit-filter")
 OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
 #: answers a fixed time late, as the data stream in (bounded memory: no windows needed)
 LAGGED_METHODS = ("lag-smoother",)
 DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
-POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother")   # use a posture prior
+POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother",
+                   "refit-filter")   # use a posture prior (refit-filter: in its fits only)
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
-                    "threads", "calibrated_sd", "lag_s", "regime_rounds"}
+                    "threads", "calibrated_sd", "lag_s", "regime_rounds", "every_s"}
 
 
 def _check_options(particle_options):
@@ -69,11 +74,13 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     ``particle_options``: ``ess_threshold``, ``resampling_scheme``, ``bandwidth_scale``,
     ``kernel``, ``backend``, ``threads``, ``calibrated_sd``, ``lag_s`` (the delay of
     ``lag-smoother``, seconds; ignored by the others), ``regime_rounds`` (the regime
-    refinement of ``map-smoother`` and ``lag-smoother``, 0 turns it off; ignored by the
-    others).  They tune particle filters
+    refinement of ``map-smoother``, ``lag-smoother`` and ``refit-filter``, 0 turns it off;
+    ignored by the others), ``every_s`` (seconds between the fits of ``lag-smoother`` and
+    ``refit-filter``; ignored by the others).  They tune particle filters
     only; Kalman filters have none of these parts and accept and ignore them, the RBPF uses
     only ``ess_threshold``, ``backend`` and ``calibrated_sd`` (apply the regime model's sd
-    factors, default True) and the point-particle filters ignore ``calibrated_sd``, so one
+    factors, default True), ``refit-filter`` only ``calibrated_sd``, ``regime_rounds`` and
+    ``every_s``, and the point-particle filters ignore ``calibrated_sd``, so one
     call serves every method.  Unknown option names are an error
     for every method.  ``n_particles``: None for the method's default (see above).
     """
@@ -86,6 +93,10 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
                     ess_threshold=particle_options.get("ess_threshold", 0.5),
                     backend=particle_options.get("backend", "numba"),
                     calibrated_sd=bool(particle_options.get("calibrated_sd", True)))
+    if key == "refit-filter":
+        opts = {k: particle_options[k] for k in ("calibrated_sd", "regime_rounds", "every_s")
+                if k in particle_options}
+        return RefitFilter(model, x0=x0, **opts)
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
@@ -93,6 +104,7 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     particle_options.pop("calibrated_sd", None)
     particle_options.pop("lag_s", None)
     particle_options.pop("regime_rounds", None)
+    particle_options.pop("every_s", None)
     ctor = {"erpf": ERPF, "c-erpf": CERPF, "bootstrap": Bootstrap}.get(key)
     if key in OFFLINE_METHODS:
         raise InputError(f"method '{method}' is offline (it needs the whole recording): use "
@@ -128,7 +140,7 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     key = method.lower()
     if key in LAGGED_METHODS:
         _check_options(particle_options)
-        opts = {k: particle_options[k] for k in ("lag_s", "calibrated_sd", "regime_rounds")
+        opts = {k: particle_options[k] for k in ("lag_s", "calibrated_sd", "regime_rounds", "every_s")
                 if k in particle_options}
         return FixedLagSmoother(model, x0=x0, **opts).smooth(time, Z, progress)
     if key in OFFLINE_METHODS:
@@ -147,6 +159,6 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
 
 
 __all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "LAGGED_METHODS", "POSTURE_METHODS", "estimate",
-           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother",
+           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother", "RefitFilter",
            "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

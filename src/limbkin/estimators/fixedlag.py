@@ -89,6 +89,10 @@ Every ``every_s`` seconds, at sample k (time t_k):
    band held phi1 89 % -> 90 % of the time, sinusoidal 96 % -> 97 % (2 s late); and
    refitted again with step 5 (same seeds, tau kept): 93 % and 97 %.
 
+The online :class:`~limbkin.estimators.refit.RefitFilter` (``refit-filter``) runs the same
+solves (``_receive``, ``_fit``, ``_settle``) every 0.5 s and answers every sample at once:
+a solve's newest sample, and the bridging C-EKF between solves.
+
 At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the
 rest, with less than ``lag`` of future.  Each answer is final when given (no revision).
 ``loglik`` is the bridging C-EKF's log predictive density of the sample.  Memory is
@@ -179,6 +183,12 @@ class FixedLagSmoother:
     # ---- streaming ----------------------------------------------------------------
     def push(self, z, time: float) -> list[Estimate]:
         """Add one sample; returns the answers that became final (oldest first)."""
+        _, due = self._receive(z, time)
+        return self._solve(final=False) if due else []
+
+    def _receive(self, z, time: float):
+        """Buffer one sample and step the bridging C-EKF over it; returns the C-EKF's
+        estimate and whether a solve is due (``every_s`` since the last)."""
         est = self._ekf.step(z, time)     # validates z and the time order
         if self._prior is None:
             self._prior = smoother_prior(self.single, self.x0, est.mean, est.cov)
@@ -187,9 +197,7 @@ class FixedLagSmoother:
         self._z.append(np.asarray(z, float).reshape(-1))
         self._ext.append(est.mean)
         self._ll.append(est.loglik)
-        if float(time) - self._last_solve >= self.every_s - 1e-9:
-            return self._solve(final=False)
-        return []
+        return est, float(time) - self._last_solve >= self.every_s - 1e-9
 
     def flush(self) -> list[Estimate]:
         """Answer every sample still waiting (a last solve at the newest sample)."""
@@ -212,6 +220,18 @@ class FixedLagSmoother:
 
     # ---- one solve ----------------------------------------------------------------
     def _solve(self, final: bool) -> list[Estimate]:
+        a, k, w, band_w, means, covs = self._fit()
+        t = self._t
+        due = k + 1 if final else self._base + int(np.searchsorted(t, t[-1] - self.lag_s, "right"))
+        out = self._answers(a, due, w, band_w, means, covs)
+        self._settle(a, due)
+        return out
+
+    def _fit(self):
+        """Steps 1-5 of the module doc over the window ending at the newest sample k;
+        returns (a, k, weights, band weights, means (M, n, 6), covs (M, n, 6, 6)) of the
+        distinct minima over the window [a, k], and makes the best one the next solve's
+        start and the bridging C-EKF's state."""
         md = self.single
         t = np.array(self._t)
         k = self._base + len(t) - 1
@@ -259,17 +279,17 @@ class FixedLagSmoother:
         self._ekf.x, self._ekf.P = best[-1].copy(), covs[0][-1].copy()
         for j in range(a, k + 1):          # the solution replaces the bridge's states
             self._ext[j - self._base] = best[j - a]
-        # answers
-        due = k + 1 if final else self._base + int(np.searchsorted(t, t[-1] - self.lag_s, "right"))
-        out = self._answers(a, due, w, band_w, means, covs)
+        return a, k, w, band_w, means, covs
+
+    def _settle(self, a: int, due: int) -> None:
+        """The samples before ``due`` are answered; drop what no later window or answer
+        needs (the window of the solve just made starts at ``a``)."""
         self._done = max(self._done, due)
-        # drop what no later window or answer needs
         keep = min(a, self._done)
         cut = keep - self._base
         if cut > 0:
             del self._t[:cut], self._z[:cut], self._ext[:cut], self._ll[:cut]
             self._base = keep
-        return out
 
     def _answers(self, a, due, w, band_w, means, covs) -> list[Estimate]:
         """Estimates for the waiting samples [_done, due) from the minima of the window

@@ -12,8 +12,10 @@ on the first trial (Test03 Trial 1), with the reference's time offset searched w
 +-0.3 s; every trial then gets its own offset with that geometry.  Bounds suit a joint
 bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2.  Filters
 start from the default prior (no ground truth; the chain hangs at rest at the start).
-Rows ``rbpf+fitted``, ``rbpf-smoother+fitted``, ``map-smoother+fitted`` and ``lag-smoother+fitted``
-(beyond the paper; the last answering each sample 2-3 s late, as it streams) use jump-Markov
+Rows ``rbpf+fitted``, ``refit-filter+fitted``, ``rbpf-smoother+fitted``, ``map-smoother+fitted``
+and ``lag-smoother+fitted`` (beyond the paper; ``lag-smoother`` answering each sample 2-3 s
+late as it streams, ``refit-filter`` at once, its bridging C-EKF between fits without the
+posture prior, which only its fits use) use jump-Markov
 transition regimes fitted to the first trial's reference, like the geometry, and sd factors
 fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).  Rows ``...+posture`` add a
 posture prior fitted to the same reference (:func:`limbkin.model.fit_posture`: the angles'
@@ -94,8 +96,9 @@ def trial_data(folder, test, trial, config):
 
 
 PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
-NEW_METHODS = ("rbpf+fitted", "rbpf-smoother+fitted", "map-smoother+fitted", "lag-smoother+fitted",
-               "rbpf+posture", "rbpf-smoother+posture", "map-smoother+posture", "lag-smoother+posture")
+NEW_METHODS = ("rbpf+fitted", "refit-filter+fitted", "rbpf-smoother+fitted", "map-smoother+fitted",
+               "lag-smoother+fitted", "rbpf+posture", "refit-filter+posture", "rbpf-smoother+posture",
+               "map-smoother+posture", "lag-smoother+posture")
 
 
 def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("DA", "IAG", "IA"),

@@ -46,8 +46,8 @@ PUBLISHED = {
 
 #: Table 5's rows: the paper's four methods, then limbkin's own (beyond the paper).  A row
 #: ``METHOD+human`` runs METHOD on the human-motion transition (limbkin.model.regimes).
-TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "rbpf-smoother+human", "map-smoother+human",
-                                        "lag-smoother+human")
+TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "refit-filter+human", "rbpf-smoother+human",
+                                        "map-smoother+human", "lag-smoother+human")
 
 
 def table_rows(table: int, methods=None):

@@ -3,8 +3,8 @@
 The RBPF methods' raw standard deviations are too small on simulated arm motion (their
 +-1 sd bands held the truth 40-50 % of the time instead of 68 %): the regime model is a
 Gaussian-mixture approximation of movement, and the errors it leaves are heavier-tailed
-than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother``, ``map-smoother``
-and ``lag-smoother`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
+than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother``, ``map-smoother``,
+``lag-smoother`` and ``refit-filter`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
 *training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9; for
 ``lag-smoother`` 1000-1011, :data:`METHOD_SEEDS`), and fits the factors with
@@ -25,6 +25,9 @@ Both smoothers' factors were refitted (same seeds) when their regime refinement 
 (:func:`limbkin.estimators.mapsmoother.refine_under_regimes`): phi1's +-2 sd band on the
 evaluation seeds then held 92 % / 95 % (map-smoother, reaching / sinusoidal) and 93 % /
 97 % (lag-smoother) of the time.
+``refit-filter`` was fitted like ``lag-smoother`` (reaching and sinusoidal motion, seeds
+1000-1011; raw +-1 sd bands held phi1 43-71 % of the time on those runs, its bridging C-EKF's
+covariance being overconfident about the split): factors 1.07-1.35.
 The other methods keep four training seeds (more seeds would change their published
 rows; not done).  It takes several minutes on one core; the result is stored in
 :data:`limbkin.model.regimes.HUMAN`.
@@ -38,9 +41,10 @@ from ..simulate import MOTION_KINDS, simulate
 
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
-METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal")}
+METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal"),
+                  "refit-filter": ("reaching", "sinusoidal")}
 #: the training seeds of a method, where not TRAINING_SEEDS (module doc)
-METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012))}
+METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012)), "refit-filter": tuple(range(1000, 1012))}
 
 
 def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,

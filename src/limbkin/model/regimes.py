@@ -81,7 +81,7 @@ def _forward_backward(L, S, p0, post):
 
 
 #: estimators whose reported sd a regime model may carry a calibration for
-SD_SCALE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother")
+SD_SCALE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother", "refit-filter")
 
 
 @dataclass(frozen=True)
@@ -247,12 +247,13 @@ HUMAN = Regimes(
     name="human",
     # sd factors (phi1, omega1, alpha1, phi2, omega2, alpha2): fitted by
     # limbkin.experiments.sd_calibration.fit_human_sd_scale (training seeds 1000-1003,
-    # lag-smoother 1000-1011; map-smoother and lag-smoother on reaching and sinusoidal
-    # motion only, see there)
+    # lag-smoother and refit-filter 1000-1011; map-smoother, lag-smoother and refit-filter
+    # on reaching and sinusoidal motion only, see there)
     sd_scale=(("rbpf", (1.87242, 1.75634, 1.64531, 1.84472, 1.65194, 1.5231)),
               ("rbpf-smoother", (2.33013, 2.40488, 1.96797, 2.4797, 2.27714, 1.8005)),
               ("map-smoother", (1.26562, 1.482319, 1.002447, 1.270257, 1.360606, 0.974448)),
-              ("lag-smoother", (1.325266, 1.516382, 1.016919, 1.328305, 1.398817, 0.99121))))
+              ("lag-smoother", (1.325266, 1.516382, 1.016919, 1.328305, 1.398817, 0.99121)),
+              ("refit-filter", (1.354232, 1.342974, 1.081331, 1.328469, 1.199171, 1.074372))))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
 BUILTIN = {"human": HUMAN}

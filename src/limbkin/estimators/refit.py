@@ -1,0 +1,139 @@
+"""Refit filter: every sample answered at once, by a C-EKF re-anchored by frequent MAP fits.
+
+The online form of :mod:`limbkin.estimators.fixedlag` (``refit-filter``).  Each sample
+is answered as it arrives, from the data up to it (strictly causal, zero delay):
+
+* every ``every_s`` seconds (default 0.5) the fixed-lag smoother's whole solve -- the
+  multi-start IEKS over the last ``window_s`` (30) seconds, its hold fallback and the
+  regime refinement, steps 1-5 of :mod:`limbkin.estimators.fixedlag` -- and the answer
+  for the newest sample is the mixture of its distinct minima read there (means weighted
+  by exp(-J), bands by the tempered exp(-J / tau), as ``lag-smoother``'s);
+* between solves, the bridging C-EKF (under the regimes' moment-matched Q), restarted from
+  the last solve's newest state and covariance, gives the answer; ``minor_mode`` is the
+  last solve's.  With a posture prior on the model (:mod:`limbkin.model.posture`) the fits
+  use it as ``lag-smoother``'s do, and the bridge takes it as a second update per sample,
+  as the RBPF does (:meth:`RefitFilter._posture_update`).
+
+On a linear-Gaussian model (no bounds reached, no regimes) both kinds of answer are the
+Kalman filter's: the smoother's newest sample is the filtered estimate, and the bridge
+restarted from it is the Kalman filter itself (tested).
+
+Why: the split of the newest sample is poorly pinned down by the past alone, and under one
+Q the C-EKF's split drifts; the fixed-lag solve, with the whole last 30 s in view and
+started from several splits, is the best zero-delay answer measured (README, "How late
+must an answer be?"), and re-anchoring the C-EKF to it often keeps the drift short.
+Measured (I2A, 50 s at 50 Hz, phi1; experiment script, before this class, which runs the
+same code): training seeds 1000-1003, reaching / sinusoidal motion, re-anchored every 1 s
+0.094 / 0.053, every 0.5 s 0.089 / 0.043, every 0.2 s 0.087 / 0.042 (cost five times 1 s);
+on the evaluation seeds 0-9 every 1 s 0.112 / 0.158, every 0.5 s 0.099 / 0.134 (``rbpf``
+0.117 / 0.471: on sinusoidal motion the filters lock onto a wrong split).  Cheap solves
+between the full ones (the warm start only, 3 iterations and the refinement, every 0.1 or
+0.2 s) were worse on sinusoidal motion (0.075 / 0.074 against 0.053 with none, training
+seeds): not kept.
+
+The reported covariances -- the solve's mixture, or the C-EKF's -- are scaled by the sd
+factors the regime model carries for ``refit-filter`` (``calibrated_sd``; fitted on
+training seeds, :mod:`limbkin.experiments.sd_calibration`): the bridging C-EKF's own
+covariance is overconfident about the split (+-1 sd held phi1 47-53 % of the time raw).
+
+With the defaults (``limbkin reproduce --table 5 --methods refit-filter+human``, I2A, 10 runs
+of 50 s, evaluation seeds 0-9): phi1 / phi2 0.099 / 0.071 on reaching, 0.134 / 0.100 on
+sinusoidal motion and 0.106 / 0.090 on the paper's protocol (``rbpf`` 0.117 / 0.083, 0.471 /
+0.326 and 0.084 / 0.071), +-1 sd / +-2 sd holding phi1 62 / 84 %, 65 / 88 % and 44 / 67 % of the
+time.  On the RepoIMU pendulum with the posture prior (``limbkin pendulum``): IAG 0.072 /
+0.053, IA 0.066 / 0.061 (C-ERPF 0.223 / 0.099 and 0.211 / 0.090 in the same run).
+
+Cost: the fixed-lag smoother's solve 1 / ``every_s`` times a second, plus one C-EKF step per
+sample: 1.9 times ``lag-smoother``'s computing per second of data (``limbkin bench``, one
+run); the sample that runs a solve takes the solve's time before its answer (README,
+"Speed").  Memory: one window.  Deterministic (no random numbers).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import kinematics as kin
+from ..model.limb import LimbModel
+from .base import OnlineFilter
+from .fixedlag import BAND_TEMPERATURE, FixedLagSmoother
+from .kalman import kalman_update
+from .mapsmoother import REGIME_ITERATIONS, REGIME_ROUNDS
+from .rbpf import _sd_scale, mixture_moments
+from .results import Estimate
+
+#: seconds between the solves that re-anchor the filter (module doc)
+EVERY_S = 0.5
+
+
+class RefitFilter(OnlineFilter):
+    """Online filter (module doc): ``step`` answers each sample at once."""
+
+    method = "refit-filter"
+
+    def __init__(self, model: LimbModel, *, every_s: float = EVERY_S, window_s: float = 30.0,
+                 x0=None, split_starts=(0.0, 0.8), iterations: int = 15, warm_iterations: int = 3,
+                 merge_tol: float = 0.02, calibrated_sd: bool = True, hold_start: bool = True,
+                 band_temperature: float = BAND_TEMPERATURE, regime_rounds: int = REGIME_ROUNDS,
+                 regime_iterations: int = REGIME_ITERATIONS):
+        super().__init__(model, x0)
+        # the solver: the fixed-lag smoother with no lag, whose answers are not used
+        self._core = FixedLagSmoother(
+            model, lag_s=0.0, every_s=every_s, window_s=window_s, x0=x0,
+            split_starts=split_starts, iterations=iterations, warm_iterations=warm_iterations,
+            merge_tol=merge_tol, calibrated_sd=False, hold_start=hold_start,
+            band_temperature=band_temperature, regime_rounds=regime_rounds,
+            regime_iterations=regime_iterations)
+        self.every_s = self._core.every_s
+        self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
+        self._minor = 0.0
+        self.n_solves = 0             # diagnostic: solves so far
+        self._posture = None          # the posture prior's update: (H (2, 6), angle indices, mu, sd^2)
+        if model.posture is not None:
+            from ..model.posture import ANGLES
+
+            mu, prec = model.posture.state_terms()
+            H = np.zeros((2, 6))
+            H[[0, 1], list(ANGLES)] = 1.0
+            self._posture = (H, list(ANGLES), mu[list(ANGLES)], 1.0 / prec[list(ANGLES)])
+
+    @property
+    def n_hold_fallbacks(self) -> int:
+        return self._core.n_hold_fallbacks
+
+    def _initialise(self, z, time) -> Estimate:
+        return self._answer(z, time)
+
+    def _advance(self, z, dt, time) -> Estimate:
+        return self._answer(z, time)
+
+    def _answer(self, z, time) -> Estimate:
+        core = self._core
+        est, due = core._receive(z, time)
+        if due:
+            a, k, w, band_w, means, covs = core._fit()
+            mean, cov, minor = mixture_moments(w, means[:, -1:], covs[:, -1:], None, band_w)
+            core._settle(a, k + 1)
+            mean, cov, self._minor = mean[0], cov[0], float(minor[0])
+            self.n_solves += 1
+        elif self._posture is not None:
+            mean, cov = self._posture_update()
+        else:
+            mean, cov = est.mean, est.cov
+        if self.sd_scale is not None:
+            s = np.asarray(self.sd_scale)
+            cov = cov * s[:, None] * s[None, :]
+        return Estimate(float(time), mean, cov, loglik=est.loglik, n_missing=est.n_missing,
+                        minor_mode=self._minor)
+
+    def _posture_update(self):
+        """The posture prior's pseudo-observations phi1 = mu1, phi2 = mu2 (variances sd^2,
+        residuals wrapped) as a second update of the bridging C-EKF, as the RBPF applies
+        it; the bridge carries the updated state on (and the next fit starts from it)."""
+        ekf, core = self._core._ekf, self._core
+        H, ang, mu, var = self._posture
+        x = ekf.x
+        z = x[ang] + kin.wrap_angle(mu - x[ang])
+        x, P, _ = kalman_update(x, ekf.P, z, x[ang], H, var)
+        ekf.x, ekf.P = self.model.project(kin.wrap_state(x)), P
+        core._ext[-1] = ekf.x.copy()
+        return ekf.x.copy(), ekf.P.copy()
