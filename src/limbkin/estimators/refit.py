@@ -29,7 +29,9 @@ on the evaluation seeds 0-9 every 1 s 0.112 / 0.158, every 0.5 s 0.099 / 0.134 (
 0.117 / 0.471: on sinusoidal motion the filters lock onto a wrong split).  Cheap solves
 between the full ones (the warm start only, 3 iterations and the refinement, every 0.1 or
 0.2 s) were worse on sinusoidal motion (0.075 / 0.074 against 0.053 with none, training
-seeds): not kept.
+seeds): not kept; nor restarting the bridge from the solve's mixture covariance (the
+spread of its minima included, tempered weights) instead of the best minimum's: 0.0875 /
+0.0428 against 0.0888 / 0.0427 (training seeds 1000-1003).
 
 The reported covariances -- the solve's mixture, or the C-EKF's -- are scaled by the sd
 factors the regime model carries for ``refit-filter`` (``calibrated_sd``; fitted on
