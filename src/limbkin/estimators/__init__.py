@@ -55,7 +55,7 @@ DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother",
-                   "refit-filter")   # use a posture prior (refit-filter: in its fits only)
+                   "refit-filter")   # use a posture prior
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
                     "threads", "calibrated_sd", "lag_s", "regime_rounds", "every_s"}
 

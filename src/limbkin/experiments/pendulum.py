@@ -14,12 +14,12 @@ bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2
 start from the default prior (no ground truth; the chain hangs at rest at the start).
 Rows ``rbpf+fitted``, ``refit-filter+fitted``, ``rbpf-smoother+fitted``, ``map-smoother+fitted``
 and ``lag-smoother+fitted`` (beyond the paper; ``lag-smoother`` answering each sample 2-3 s
-late as it streams, ``refit-filter`` at once, its bridging C-EKF between fits without the
-posture prior, which only its fits use) use jump-Markov
+late as it streams, ``refit-filter`` at once) use jump-Markov
 transition regimes fitted to the first trial's reference, like the geometry, and sd factors
 fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).  Rows ``...+posture`` add a
 posture prior fitted to the same reference (:func:`limbkin.model.fit_posture`: the angles'
-circular mean and sd), which the RBPF's updates and the offline methods' MAP fits use, and their own sd factors.
+circular mean and sd), which the RBPF's updates, the smoothers' MAP fits and ``refit-filter``'s fits
+and bridging C-EKF use, and their own sd factors.
 """
 from __future__ import annotations
 
