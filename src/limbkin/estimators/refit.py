@@ -25,7 +25,8 @@ must an answer be?"), and re-anchoring the C-EKF to it often keeps the drift sho
 Measured (I2A, 50 s at 50 Hz, phi1; experiment script, before this class, which runs the
 same code): training seeds 1000-1003, reaching / sinusoidal motion, re-anchored every 1 s
 0.094 / 0.053, every 0.5 s 0.089 / 0.043, every 0.2 s 0.087 / 0.042 (cost five times 1 s);
-on the evaluation seeds 0-9 every 1 s 0.112 / 0.158, every 0.5 s 0.099 / 0.134 (``rbpf``
+on the evaluation seeds 0-9 every 1 s 0.112 / 0.158, every 0.5 s 0.099 / 0.134, every 0.25 s
+(twice the cost of 0.5 s; ``every_s=0.25``) 0.099 / 0.120 (``rbpf``
 0.117 / 0.471: on sinusoidal motion the filters lock onto a wrong split).  Cheap solves
 between the full ones (the warm start only, 3 iterations and the refinement, every 0.1 or
 0.2 s) were worse on sinusoidal motion (0.075 / 0.074 against 0.053 with none, training
