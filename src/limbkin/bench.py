@@ -230,18 +230,12 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
     sensors = LimbModel.preset("I2A")
     rec = simulate(sensors, duration, RATE, seed=seed, motion="reaching")
     model = with_regimes(sensors, HUMAN)
-    if method == "lag-smoother":
-        def make():
-            s = FixedLagSmoother(model, x0=rec.truth[0])
-            return s.push, s.window_s
-    else:
-        def make():
-            s = RefitFilter(model, x0=rec.truth[0])
-            return s.step, s._core.window_s
-    feed, _ = make()                           # compiles the kernels
+    cls, verb = {"lag-smoother": (FixedLagSmoother, "push"), "refit-filter": (RefitFilter, "step")}[method]
+    feed = getattr(cls(model, x0=rec.truth[0]), verb)          # compiles the kernels
     for k in range(int(3 * RATE)):
         feed(rec.Z[k], rec.time[k])
-    feed, window_s = make()
+    est = cls(model, x0=rec.truth[0])
+    feed = getattr(est, verb)
     per = np.zeros(int(np.ceil(duration)))
     each = np.zeros(len(rec.time))
     for k in range(len(rec.time)):
@@ -249,7 +243,7 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
         feed(rec.Z[k], rec.time[k])
         each[k] = time.perf_counter() - a
         per[min(int(rec.time[k] - rec.time[0]), len(per) - 1)] += each[k]
-    filled = int(window_s) + 1
+    filled = int(est.window_s) + 1
     return per[filled:], per[1:filled], each[rec.time - rec.time[0] >= filled]
 
 

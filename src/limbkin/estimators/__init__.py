@@ -67,6 +67,11 @@ def _check_options(particle_options):
                          f"{', '.join(sorted(PARTICLE_OPTIONS))}")
 
 
+def _given(options: dict, keys) -> dict:
+    """The entries of ``options`` named in ``keys`` (the defaults of the rest live in the class)."""
+    return {k: options[k] for k in keys if k in options}
+
+
 def make_filter(method: str, model, *, n_particles: int | None = None, seed: int = 0, x0=None,
                 **particle_options) -> OnlineFilter:
     """An online filter by name (see the table above).
@@ -94,9 +99,8 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
                     backend=particle_options.get("backend", "numba"),
                     calibrated_sd=bool(particle_options.get("calibrated_sd", True)))
     if key == "refit-filter":
-        opts = {k: particle_options[k] for k in ("calibrated_sd", "regime_rounds", "every_s")
-                if k in particle_options}
-        return RefitFilter(model, x0=x0, **opts)
+        return RefitFilter(model, x0=x0, **_given(particle_options, ("calibrated_sd", "regime_rounds",
+                                                                      "every_s")))
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
@@ -140,8 +144,7 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
     key = method.lower()
     if key in LAGGED_METHODS:
         _check_options(particle_options)
-        opts = {k: particle_options[k] for k in ("lag_s", "calibrated_sd", "regime_rounds", "every_s")
-                if k in particle_options}
+        opts = _given(particle_options, ("lag_s", "calibrated_sd", "regime_rounds", "every_s"))
         return FixedLagSmoother(model, x0=x0, **opts).smooth(time, Z, progress)
     if key in OFFLINE_METHODS:
         _check_options(particle_options)

@@ -91,7 +91,10 @@ Every ``every_s`` seconds, at sample k (time t_k):
 
 The online :class:`~limbkin.estimators.refit.RefitFilter` (``refit-filter``) runs the same
 solves (``_receive``, ``_fit``, ``_settle``) every 0.5 s and answers every sample at once:
-a solve's newest sample, and the bridging C-EKF between solves.
+a solve's newest sample, and the bridging C-EKF between solves -- which then, with
+``bridge_posture=True``, also takes a model's posture prior as a second update per sample
+(off here: ``lag-smoother``'s pendulum figures were measured without it, and its bridge
+only gives the fits their warm start).
 
 At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the
 rest, with less than ``lag`` of future.  Each answer is final when given (no revision).
@@ -120,7 +123,7 @@ import numpy as np
 from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
-from .kalman import CEKF
+from .kalman import CEKF, kalman_update
 from .mapsmoother import (REGIME_ITERATIONS, REGIME_ROUNDS, distinct_minima, minima_weights,
                           refine_under_regimes, regime_settings)
 from .rbpf import _sd_scale, mixture_moments, smoother_prior
@@ -145,7 +148,8 @@ class FixedLagSmoother:
                  window_s: float = 30.0, x0=None, split_starts=(0.0, 0.8), iterations: int = 15,
                  warm_iterations: int = 3, merge_tol: float = 0.02, calibrated_sd: bool = True,
                  hold_start: bool = True, band_temperature: float = BAND_TEMPERATURE,
-                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = REGIME_ITERATIONS):
+                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = REGIME_ITERATIONS,
+                 bridge_posture: bool = False):
         if not (np.isfinite(lag_s) and lag_s >= 0):
             raise InputError(f"lag: expected a number of seconds >= 0, got {lag_s}")
         for name, v in (("every", every_s), ("window", window_s)):
@@ -172,6 +176,10 @@ class FixedLagSmoother:
                                                                      regime_iterations)   # step 5
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._ekf = CEKF(self.single, x0=self.x0)
+        # the posture prior as a second update of the bridging C-EKF (refit-filter's; off for
+        # lag-smoother, whose figures were measured without it): (H, mu, sd^2) or None
+        self._bridge_posture = (model.posture.update_rows()
+                                if bridge_posture and model.posture is not None else None)
         self._t, self._z, self._ext, self._ll = [], [], [], []   # buffered from index _base
         self._base = 0            # global index of the first buffered sample
         self._done = 0            # global index of the first sample not yet answered
@@ -188,16 +196,28 @@ class FixedLagSmoother:
 
     def _receive(self, z, time: float):
         """Buffer one sample and step the bridging C-EKF over it; returns the C-EKF's
-        estimate and whether a solve is due (``every_s`` since the last)."""
+        estimate and whether a solve is due (``every_s`` since the last).  With
+        ``bridge_posture`` the posture prior's pseudo-observations phi = mu (variances
+        sd^2, residuals wrapped) follow the data as a second update, as in the RBPF --
+        except where a solve is due, which replaces the bridge's state at once, and
+        after the first window's prior is taken (the fits add the prior themselves)."""
         est = self._ekf.step(z, time)     # validates z and the time order
         if self._prior is None:
             self._prior = smoother_prior(self.single, self.x0, est.mean, est.cov)
             self._last_solve = float(time)
+        due = float(time) - self._last_solve >= self.every_s - 1e-9
+        if self._bridge_posture is not None and not due:
+            H, mu, var = self._bridge_posture
+            e = self._ekf
+            ang = list(kin.ANGLE_INDICES)
+            x, P, _ = kalman_update(e.x, e.P, e.x[ang] + kin.wrap_angle(mu - e.x[ang]), e.x[ang], H, var)
+            e.x, e.P = self.single.project(kin.wrap_state(x)), P
+            est = replace(est, mean=e.x.copy(), cov=e.P.copy())
         self._t.append(float(time))
         self._z.append(np.asarray(z, float).reshape(-1))
         self._ext.append(est.mean)
         self._ll.append(est.loglik)
-        return est, float(time) - self._last_solve >= self.every_s - 1e-9
+        return est, due
 
     def flush(self) -> list[Estimate]:
         """Answer every sample still waiting (a last solve at the newest sample)."""

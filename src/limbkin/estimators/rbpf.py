@@ -241,9 +241,7 @@ def mixture_moments(w, means, covs, sd_scale, band_w=None):
     cov = np.einsum("l,ltij->tij", bw, covs) + np.einsum("l,lti,ltj->tij", bw, d, d)
     sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
     minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(means.shape[1])])
-    if sd_scale is not None:
-        cov = cov * np.outer(sd_scale, sd_scale)
-    return kin.wrap_state(mean), cov, minor
+    return kin.wrap_state(mean), scale_cov(cov, sd_scale), minor
 
 
 def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scale,
@@ -264,6 +262,12 @@ def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scal
 def _sd_scale(model: LimbModel, method: str):
     """The sd factors (6,) the model's regimes carry for ``method`` (None without)."""
     return None if model.regimes is None else model.regimes.sd_scale_for(method)
+
+
+def scale_cov(cov, sd_scale):
+    """``cov`` (..., 6, 6) with the sd factors ``sd_scale`` (6,) applied, diag(s) P diag(s)
+    (correlations kept); ``cov`` itself for None."""
+    return cov if sd_scale is None else cov * np.outer(sd_scale, sd_scale)
 
 
 class RBPF(OnlineFilter):
@@ -295,10 +299,8 @@ class RBPF(OnlineFilter):
         if model.posture is not None:
             from ..model.posture import ANGLES
 
-            mu, prec = model.posture.state_terms()
-            H = np.zeros((self.N, 2, 6))
-            H[:, [0, 1], ANGLES] = 1.0
-            self._posture = (H, ANGLES, mu[ANGLES], 1.0 / prec[ANGLES])
+            H, mu, var = model.posture.update_rows()
+            self._posture = (np.repeat(H[None], self.N, axis=0), ANGLES, mu, var)
         self.m = self.P = self.logw = self.R = None
 
     @property
@@ -404,8 +406,7 @@ class RBPF(OnlineFilter):
         d = self.m - mean
         cov = np.einsum("n,nij->ij", w, self.P) + (d * w[:, None]).T @ d
         cov = 0.5 * (cov + cov.T)
-        if self.sd_scale is not None:
-            cov = cov * np.outer(self.sd_scale, self.sd_scale)
+        cov = scale_cov(cov, self.sd_scale)
         ess = 1.0 / float(np.sum(w * w))
         probs = self._reg.probabilities(self.R, w)
         minor = minor_mode_mass(self.m[:, 0], np.sqrt(np.maximum(self.P[:, 0, 0], 0.0)), w)

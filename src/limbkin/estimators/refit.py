@@ -12,7 +12,9 @@ is answered as it arrives, from the data up to it (strictly causal, zero delay):
   the last solve's newest state and covariance, gives the answer; ``minor_mode`` is the
   last solve's.  With a posture prior on the model (:mod:`limbkin.model.posture`) the fits
   use it as ``lag-smoother``'s do, and the bridge takes it as a second update per sample,
-  as the RBPF does (:meth:`RefitFilter._posture_update`).
+  as the RBPF does (``FixedLagSmoother(bridge_posture=True)``; a first version that used
+  it in the fits only scored 0.116 / 0.099 and 0.090 / 0.081 on the pendulum's IAG / IA
+  against 0.072 / 0.053 and 0.066 / 0.061).
 
 On a linear-Gaussian model (no bounds reached, no regimes) both kinds of answer are the
 Kalman filter's: the smoother's newest sample is the filtered estimate, and the bridge
@@ -24,9 +26,10 @@ started from several splits, is the best zero-delay answer measured (README, "Ho
 must an answer be?"), and re-anchoring the C-EKF to it often keeps the drift short.
 Measured (I2A, 50 s at 50 Hz, phi1; experiment script, before this class, which runs the
 same code): training seeds 1000-1003, reaching / sinusoidal motion, re-anchored every 1 s
-0.094 / 0.053, every 0.5 s 0.089 / 0.043, every 0.2 s 0.087 / 0.042 (cost five times 1 s);
-on the evaluation seeds 0-9 every 1 s 0.112 / 0.158, every 0.5 s 0.099 / 0.134, every 0.25 s
-(twice the cost of 0.5 s; ``every_s=0.25``) 0.099 / 0.120 (``rbpf``
+0.094 / 0.053, every 0.5 s 0.089 / 0.043, every 0.2 s 0.087 / 0.042 (five times as many fits
+as every 1 s); on the evaluation seeds 0-9 every 1 s 0.112 / 0.158, every 0.5 s 0.099 /
+0.134, every 0.25 s (``every_s=0.25``: twice as many fits as 0.5 s, 1.5-1.9 times the
+computing in that experiment) 0.099 / 0.120 (``rbpf``
 0.117 / 0.471: on sinusoidal motion the filters lock onto a wrong split).  Cheap solves
 between the full ones (the warm start only, 3 iterations and the refinement, every 0.1 or
 0.2 s) were worse on sinusoidal motion (0.075 / 0.074 against 0.053 with none, training
@@ -37,7 +40,8 @@ spread of its minima included, tempered weights) instead of the best minimum's: 
 The reported covariances -- the solve's mixture, or the C-EKF's -- are scaled by the sd
 factors the regime model carries for ``refit-filter`` (``calibrated_sd``; fitted on
 training seeds, :mod:`limbkin.experiments.sd_calibration`): the bridging C-EKF's own
-covariance is overconfident about the split (+-1 sd held phi1 47-53 % of the time raw).
+covariance is overconfident about the split (raw, +-1 sd held phi1 50 % / 53 % of the time
+on reaching / sinusoidal evaluation runs, 43-71 % per run on the training runs).
 
 With the defaults (``limbkin reproduce --table 5 --methods refit-filter+human``, I2A, 10 runs
 of 50 s, evaluation seeds 0-9): phi1 / phi2 0.099 / 0.071 on reaching, 0.134 / 0.100 on
@@ -53,15 +57,11 @@ run); the sample that runs a solve takes the solve's time before its answer (REA
 """
 from __future__ import annotations
 
-import numpy as np
-
-from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .base import OnlineFilter
 from .fixedlag import BAND_TEMPERATURE, FixedLagSmoother
-from .kalman import kalman_update
 from .mapsmoother import REGIME_ITERATIONS, REGIME_ROUNDS
-from .rbpf import _sd_scale, mixture_moments
+from .rbpf import _sd_scale, mixture_moments, scale_cov
 from .results import Estimate
 
 #: seconds between the solves that re-anchor the filter (module doc)
@@ -85,19 +85,11 @@ class RefitFilter(OnlineFilter):
             split_starts=split_starts, iterations=iterations, warm_iterations=warm_iterations,
             merge_tol=merge_tol, calibrated_sd=False, hold_start=hold_start,
             band_temperature=band_temperature, regime_rounds=regime_rounds,
-            regime_iterations=regime_iterations)
-        self.every_s = self._core.every_s
+            regime_iterations=regime_iterations, bridge_posture=True)
+        self.every_s, self.window_s = self._core.every_s, self._core.window_s
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._minor = 0.0
         self.n_solves = 0             # diagnostic: solves so far
-        self._posture = None          # the posture prior's update: (H (2, 6), angle indices, mu, sd^2)
-        if model.posture is not None:
-            from ..model.posture import ANGLES
-
-            mu, prec = model.posture.state_terms()
-            H = np.zeros((2, 6))
-            H[[0, 1], list(ANGLES)] = 1.0
-            self._posture = (H, list(ANGLES), mu[list(ANGLES)], 1.0 / prec[list(ANGLES)])
 
     @property
     def n_hold_fallbacks(self) -> int:
@@ -118,25 +110,8 @@ class RefitFilter(OnlineFilter):
             core._settle(a, k + 1)
             mean, cov, self._minor = mean[0], cov[0], float(minor[0])
             self.n_solves += 1
-        elif self._posture is not None:
-            mean, cov = self._posture_update()
         else:
             mean, cov = est.mean, est.cov
-        if self.sd_scale is not None:
-            s = np.asarray(self.sd_scale)
-            cov = cov * s[:, None] * s[None, :]
-        return Estimate(float(time), mean, cov, loglik=est.loglik, n_missing=est.n_missing,
-                        minor_mode=self._minor)
+        return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), loglik=est.loglik,
+                        n_missing=est.n_missing, minor_mode=self._minor)
 
-    def _posture_update(self):
-        """The posture prior's pseudo-observations phi1 = mu1, phi2 = mu2 (variances sd^2,
-        residuals wrapped) as a second update of the bridging C-EKF, as the RBPF applies
-        it; the bridge carries the updated state on (and the next fit starts from it)."""
-        ekf, core = self._core._ekf, self._core
-        H, ang, mu, var = self._posture
-        x = ekf.x
-        z = x[ang] + kin.wrap_angle(mu - x[ang])
-        x, P, _ = kalman_update(x, ekf.P, z, x[ang], H, var)
-        ekf.x, ekf.P = self.model.project(kin.wrap_state(x)), P
-        core._ext[-1] = ekf.x.copy()
-        return ekf.x.copy(), ekf.P.copy()

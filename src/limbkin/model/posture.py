@@ -61,6 +61,15 @@ class Posture:
         mu[ANGLES], prec[ANGLES] = self.mean, 1.0 / np.square(self.sd)
         return mu, prec
 
+    def update_rows(self):
+        """The prior as pseudo-observations of the state, for a Kalman update: (H (2, 6)
+        picking phi1 and phi2, the observed values mu (2,), their variances sd^2 (2,));
+        the residual mu - phi is to be wrapped to ]-pi, pi]."""
+        mu, prec = self.state_terms()
+        H = np.zeros((2, 6))
+        H[[0, 1], ANGLES] = 1.0
+        return H, mu[ANGLES], 1.0 / prec[ANGLES]
+
     def cost(self, X) -> float:
         """1/2 sum_t sum_angles wrap(x - mu)^2 / sd^2 over a trajectory X (T, 6)."""
         d = kin.wrap_angle(np.asarray(X, float)[:, ANGLES] - np.asarray(self.mean))
