@@ -17,8 +17,9 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(VENV)/bin/limbkin demo --out limbkin-demo
 
+# one pytest worker per core (at most 4: each worker compiles the kernels it needs once)
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --maxprocesses 4
 
 reproduce: $(STAMP)
 	$(VENV)/bin/limbkin reproduce --table 4
