@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(VENV)/bin/limbkin demo --out limbkin-demo
 
-# one pytest worker per core (at most 4: each worker compiles the kernels it needs once)
+# one pytest worker per core (at most 4: each worker compiles the kernels it needs once); an idle
+# worker takes tests queued for another (worksteal); the 10 slowest tests are listed at the end
 test: $(STAMP)
-	$(PY) -m pytest -n auto --maxprocesses 4
+	$(PY) -m pytest -n auto --maxprocesses 4 --dist worksteal --durations 10
 
 reproduce: $(STAMP)
 	$(VENV)/bin/limbkin reproduce --table 4

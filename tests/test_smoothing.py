@@ -17,8 +17,9 @@ from limbkin.simulate import simulate
 from test_linear_gaussian import X0, gyro_model, simulate_linear
 
 
-def textbook_rts(model, Z, extra=None, q=None):
-    """Independent KF (simple form, matrix inverses) + RTS, prior N(X0, Q) at t = 0.
+def textbook_rts(model, Z, extra=None, q=None, P0=None):
+    """Independent KF (simple form, matrix inverses) + RTS, prior N(X0, Q) at t = 0
+    (N(X0, P0) if given).
     ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows appended to every sample's observation.
     ``q`` (T, 6): per-step process noise diag(q[t]) on the step t-1 -> t instead of Q."""
     F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
@@ -27,7 +28,7 @@ def textbook_rts(model, Z, extra=None, q=None):
         H = np.vstack([H, extra[0]])
         R = np.diag(np.concatenate([model.R_diag, extra[1]]))
         Z = np.column_stack([Z, np.tile(extra[2], (len(Z), 1))])
-    x, P = X0.copy(), Q.copy()
+    x, P = X0.copy(), (Q if P0 is None else P0).copy()
     mf, Pf, mp, Pp = [], [], [], []
     for t, z in enumerate(Z):
         if t:
@@ -82,6 +83,25 @@ def test_rts_pseudo_observations_match_the_textbook_smoother_with_extra_rows():
     np.testing.assert_allclose(Ps, ref_P, rtol=1e-6, atol=1e-12)
     plain, _, _ = rts_smooth(m, t, Z, X0, m.Q)
     assert np.max(np.abs(plain - ms)) > 1e-3          # the rows do move the answer
+
+
+def test_rts_backward_gain_without_a_cholesky_factor_matches_the_textbook_smoother():
+    """The backward gain G = Pf F^T (P-)^-1 is solved by a Cholesky factorisation of P-,
+    and by LAPACK's general solve where P- is not numerically positive definite.  A prior
+    with negative variances on the accelerations makes the first prediction indefinite
+    (checked here), so the first backward step takes the fallback: the same numbers as
+    the textbook smoother's matrix inverse."""
+    m = loose_box(gyro_model())
+    t, Z = simulate_linear(m, 0, 20)
+    P0 = m.Q.copy()
+    P0[[2, 5], [2, 5]] *= -10.0
+    F, H, R = m.F(0.02), m.jacobian(np.zeros(6))[0], np.diag(m.R_diag)
+    K = P0 @ H.T @ np.linalg.inv(H @ P0 @ H.T + R)
+    assert np.linalg.eigvalsh(F @ (np.eye(6) - K @ H) @ P0 @ F.T + m.Q).min() < 0
+    ms, Ps, _ = rts_smooth(m, t, Z, X0, P0)
+    ref_m, ref_P = textbook_rts(m, Z, P0=P0)
+    np.testing.assert_allclose(ms, ref_m, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(Ps, ref_P, rtol=1e-6, atol=1e-9)
 
 
 def test_rts_skips_missing_channels_like_a_shorter_observation():
