@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from limbkin.errors import InputError
-from limbkin.estimators import RefitFilter, estimate, filter, make_filter
+from limbkin.estimators import FixedLagSmoother, RefitFilter, estimate, filter, make_filter
 from limbkin.model import LimbModel, Posture, with_posture, with_regimes
 from limbkin.model.kinematics import wrap_angle
 from limbkin.model.regimes import HUMAN
@@ -95,6 +95,14 @@ def test_refit_filter_options_and_bad_settings():
     raw = RefitFilter(model, calibrated_sd=False)
     assert raw.sd_scale is None and RefitFilter(model).sd_scale is not None
     assert RefitFilter(model, regime_rounds=0)._core.regime_rounds == 0
+    core = RefitFilter(model)._core              # the solve's defaults are lag-smoother's
+    ref = FixedLagSmoother(model)
+    for k in ("window_s", "split_starts", "iterations", "warm_iterations", "merge_tol",
+              "hold_start", "band_temperature", "regime_rounds", "regime_iterations"):
+        assert getattr(core, k) == getattr(ref, k), k
+    assert core.lag_s == 0.0 and core._bridge_posture is None    # (no posture prior here)
+    with pytest.raises(InputError, match="lag_s"):
+        RefitFilter(model, lag_s=1.0)
     with pytest.raises(InputError, match="every"):
         RefitFilter(model, every_s=0.0)
     with pytest.raises(InputError, match="window"):
@@ -111,10 +119,10 @@ def test_refit_filter_beats_c_erpf_and_rbpf_on_arm_motion():
     and the RBPF (the online filter before it) on sinusoidal motion, where the RBPF locks
     onto a wrong split: there by more than twice the standard error of the paired
     differences (these 30 s runs: RBPF 0.15 / 0.13 against 0.044 / 0.045, its spread 0.10;
-    over the 10 evaluation runs of 50 s, README, 0.47 against 0.13).  Its sd factors (fitted on other seeds) bring the +-1 sd and +-2 sd
-    coverage of both angles closer to nominal than the raw sd on both motions; on
-    sinusoidal motion the bands hold the angles 55-85 % / 85-99 % of the time pooled over
-    the runs (the issue's 60-80 % / 90-98 % widened for a few correlated runs).  Five
+    over the 10 evaluation runs of 50 s, README, 0.47 against 0.13).  On reaching motion its
+    sd factors (fitted on other seeds) bring the +-1 sd and +-2 sd coverage of both angles
+    closer to nominal than the raw sd; on sinusoidal motion the calibrated bands hold the
+    angles 55-85 % / 85-99 % of the time pooled over the runs (the issue's 60-80 % / 90-98 % widened for a few correlated runs).  Five
     sinusoidal seeds, not three: on seeds 21-23 C-ERPF's phi2 spread (0.30: 0.10 to 0.66)
     was as large as its mean, so no method could beat it by more (lag-smoother's test uses
     those three; this one failed there by 0.014 with phi2 0.029 against 0.316).

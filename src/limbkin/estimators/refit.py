@@ -65,10 +65,10 @@ run); the sample that runs a solve takes the solve's time before its answer (REA
 """
 from __future__ import annotations
 
+from ..errors import InputError
 from ..model.limb import LimbModel
 from .base import OnlineFilter
-from .fixedlag import BAND_TEMPERATURE, FixedLagSmoother
-from .mapsmoother import REGIME_ITERATIONS, REGIME_ROUNDS
+from .fixedlag import FixedLagSmoother
 from .rbpf import _sd_scale, mixture_moments, scale_cov
 from .results import Estimate
 
@@ -77,27 +77,39 @@ EVERY_S = 0.5
 
 
 class RefitFilter(OnlineFilter):
-    """Online filter (module doc): ``step`` answers each sample at once."""
+    """Online filter (module doc): ``step`` answers each sample at once.
+
+    ``solver``: the settings of the fixed-lag solve it runs, with
+    :class:`~limbkin.estimators.fixedlag.FixedLagSmoother`'s defaults (``window_s``,
+    ``split_starts``, ``iterations``, ``warm_iterations``, ``merge_tol``, ``hold_start``,
+    ``band_temperature``, ``regime_rounds``, ``regime_iterations``); its lag is 0 and its
+    bridge takes the posture prior, by construction.
+    """
 
     method = "refit-filter"
 
-    def __init__(self, model: LimbModel, *, every_s: float = EVERY_S, window_s: float = 30.0,
-                 x0=None, split_starts=(0.0, 0.8), iterations: int = 15, warm_iterations: int = 3,
-                 merge_tol: float = 0.02, calibrated_sd: bool = True, hold_start: bool = True,
-                 band_temperature: float = BAND_TEMPERATURE, regime_rounds: int = REGIME_ROUNDS,
-                 regime_iterations: int = REGIME_ITERATIONS):
+    def __init__(self, model: LimbModel, *, every_s: float = EVERY_S, x0=None,
+                 calibrated_sd: bool = True, **solver):
         super().__init__(model, x0)
-        # the solver: the fixed-lag smoother with no lag, whose answers are not used
-        self._core = FixedLagSmoother(
-            model, lag_s=0.0, every_s=every_s, window_s=window_s, x0=x0,
-            split_starts=split_starts, iterations=iterations, warm_iterations=warm_iterations,
-            merge_tol=merge_tol, calibrated_sd=False, hold_start=hold_start,
-            band_temperature=band_temperature, regime_rounds=regime_rounds,
-            regime_iterations=regime_iterations, bridge_posture=True)
-        self.every_s, self.window_s = self._core.every_s, self._core.window_s
+        fixed = sorted(set(solver) & {"lag_s", "bridge_posture"})
+        if fixed:
+            raise InputError(f"refit-filter: '{fixed[0]}' is not a setting of the refit filter "
+                             f"(its solve has no lag and its bridge always takes the posture prior)")
+        # the solver: the fixed-lag smoother with no lag, whose answers are not used (its
+        # own sd factors neither: the refit filter's are applied to every answer)
+        self._core = FixedLagSmoother(model, lag_s=0.0, every_s=every_s, x0=x0,
+                                      calibrated_sd=False, bridge_posture=True, **solver)
         self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._minor = 0.0
         self.n_solves = 0             # diagnostic: solves so far
+
+    @property
+    def every_s(self) -> float:
+        return self._core.every_s
+
+    @property
+    def window_s(self) -> float:
+        return self._core.window_s
 
     @property
     def n_hold_fallbacks(self) -> int:

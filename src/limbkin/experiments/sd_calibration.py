@@ -7,7 +7,7 @@ than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother``, `
 ``lag-smoother`` and ``refit-filter`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
 *training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9; for
-``lag-smoother`` 1000-1011, :data:`METHOD_SEEDS`), and fits the factors with
+``lag-smoother`` and ``refit-filter`` 1000-1011, :data:`METHOD_SEEDS`), and fits the factors with
 :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` and
 ``lag-smoother`` (its default settings: 2 s late, tempered bands) are fitted on the
 reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): map-smoother's raw bands are close to
