@@ -269,3 +269,31 @@ def test_reproduce_passes_the_lag_to_the_lag_smoother_rows(tmp_path, capsys):
                                      x0=rec.truth[0], lag_s=lag).mean, rec.truth)["score"]["phi1"]
               for lag in (0.0, 2.0)}
     assert got == scores[0.0] and scores[0.0] != scores[2.0]
+
+
+def test_the_velocity_reverting_transition_from_the_command_line(tmp_path):
+    """--transition human-reverting reaches the estimator (refit-filter's answers equal the
+    estimator's on that model and differ from human's) and reproduce's rows; the particle
+    filters refuse it with one message naming kappa (exit 2, no traceback)."""
+    from limbkin.estimators import estimate
+    from limbkin.io.csvfiles import read_recording, read_states
+    from limbkin.model import LimbModel, with_regimes
+    from limbkin.model.regimes import HUMAN, HUMAN_REVERTING
+    rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
+    assert main(["simulate", "--motion", "sinusoidal", "--duration", "4", "--seed", "2", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    assert main(["estimate", str(rec), "--method", "refit-filter", "--transition", "human-reverting",
+                 "-o", str(est)]) == 0
+    got = read_states(est)[1]
+    time, Z = read_recording(rec, LimbModel.preset("I2A").channels)
+    sensors = LimbModel.preset("I2A")
+    np.testing.assert_allclose(got, estimate("refit-filter", with_regimes(sensors, HUMAN_REVERTING),
+                                             time, Z).mean, atol=1e-5)
+    assert np.max(np.abs(got - estimate("refit-filter", with_regimes(sensors, HUMAN), time, Z).mean)) > 1e-3
+    p = run("estimate", rec, "--method", "c-erpf", "--transition", "human-reverting", "--particles", "64",
+            "-o", est)
+    assert p.returncode == 2 and "kappa" in p.stderr and "Traceback" not in p.stderr
+    out = tmp_path / "r.json"
+    assert main(["reproduce", "--table", "5", "--runs", "1", "--duration", "4", "--workers", "1",
+                 "--motion", "sinusoidal", "--methods", "c-ekf+human-reverting", "--json", str(out)]) == 0
+    assert "c-ekf+human-reverting" in json.loads(out.read_text())

@@ -17,7 +17,7 @@ from limbkin.model.kinematics import wrap_angle
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
-from test_linear_gaussian import X0, gyro_model, simulate_linear
+from test_linear_gaussian import KAPPA, X0, gyro_model, simulate_linear
 from test_rbpf import split_runs
 from test_smoothing import loose_box, textbook_rts
 
@@ -44,9 +44,10 @@ def _answering_solve(time, lag, every):
     return out
 
 
-@pytest.mark.parametrize("seed, lag", [(0, 0.04), (1, 0.04), (2, 0.0)])
-def test_lag_smoother_on_a_linear_model_is_the_rts_smoother_of_the_data_so_far(seed, lag):
-    m = loose_box(gyro_model())
+@pytest.mark.parametrize("seed, lag, kappa", [(0, 0.04, (0.0, 0.0)), (1, 0.04, (0.0, 0.0)),
+                                             (2, 0.0, (0.0, 0.0)), (2, 0.04, KAPPA)])
+def test_lag_smoother_on_a_linear_model_is_the_rts_smoother_of_the_data_so_far(seed, lag, kappa):
+    m = loose_box(gyro_model(kappa))
     t, Z = simulate_linear(m, seed, 120)
     every = 0.5
     res = FixedLagSmoother(m, lag_s=lag, every_s=every, window_s=10.0, x0=X0, iterations=40,

@@ -2,10 +2,12 @@
 import numpy as np
 import pytest
 
+from limbkin.model.limb import transition_matrix, transition_steps
 from limbkin.model import LimbModel, Sensor, wrap_angle
 from limbkin.model import kinematics as kin
 
 from conftest import random_states
+from limbkin.errors import InputError
 
 G = kin.GRAVITY
 
@@ -84,11 +86,56 @@ def test_wrap_angle_half_open_interval():
 
 
 def test_transition_matrix_integrates_constant_acceleration():
-    F = LimbModel.F(0.1)
+    F = transition_matrix(0.1)
     x = np.array([0.2, 1.0, 3.0, -0.1, -2.0, 4.0])
     y = F @ x
     np.testing.assert_allclose(y[:3], [0.2 + 0.1 + 0.5 * 3 * 0.01, 1.3, 3.0])
     np.testing.assert_allclose(y[3:], [-0.1 - 0.2 + 0.5 * 4 * 0.01, -1.6, 4.0])
+
+
+@pytest.mark.parametrize("kappa", [0.0, 1e-9, 0.5, 10.0, 40.0])
+@pytest.mark.parametrize("dt", [0.004, 0.02, 0.5])
+def test_velocity_reverting_transition_is_the_exponential_of_its_drift(kappa, dt):
+    """link_transition against scipy's matrix exponential of phi' = omega, omega' = alpha,
+    alpha' = -kappa omega (an independent computation of the same matrix)."""
+    from scipy.linalg import expm
+
+    from limbkin.model.limb import link_transition
+
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -kappa, 0.0]])
+    np.testing.assert_allclose(link_transition(dt, kappa), expm(A * dt), rtol=1e-10, atol=1e-13)
+    F = transition_matrix(dt, (kappa, 2.0 * kappa))
+    A2 = A.copy()
+    A2[2, 1] = -2.0 * kappa
+    np.testing.assert_allclose(F[:3, :3], expm(A * dt), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(F[3:, 3:], expm(A2 * dt), rtol=1e-10, atol=1e-13)
+    assert not F[:3, 3:].any() and not F[3:, :3].any()
+
+
+def test_velocity_reversion_of_a_model_reaches_every_transition_matrix():
+    """A model's kappa is used by F, F_steps (uneven steps) and the residuals that fit Q;
+    a sinusoid of angular frequency w is then followed exactly when kappa = w^2."""
+    from dataclasses import replace
+
+    from limbkin.model import transition_residuals
+
+    w = 2.0 * np.pi * 0.4
+    m = replace(LimbModel.preset("I2A"), kappa=(w * w, 0.0))
+    t = np.array([0.0, 0.01, 0.03, 0.1, 0.35])
+    F = m.F_steps(t)
+    for k in range(1, len(t)):
+        np.testing.assert_allclose(F[k], m.F(t[k] - t[k - 1]), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(F[k], transition_steps(t, m.kappa)[k], rtol=0, atol=0)
+    X = np.zeros((len(t), 6))
+    X[:, 0] = 0.7 + 0.3 * np.sin(w * t)
+    X[:, 1] = 0.3 * w * np.cos(w * t)
+    X[:, 2] = -0.3 * w * w * np.sin(w * t)
+    np.testing.assert_allclose(transition_residuals(t, X, m.kappa)[:, :3], 0.0, atol=1e-12)
+    assert np.abs(transition_residuals(t, X)[:, 2]).max() > 0.01     # CA does not follow it
+    with pytest.raises(InputError, match="kappa"):
+        replace(m, kappa=(-1.0, 0.0))
+    with pytest.raises(InputError, match="kappa"):
+        replace(m, kappa=(1.0,))
 
 
 def test_unwrap_state_removes_two_pi_jumps_of_the_angles_only():

@@ -15,15 +15,32 @@ T = 30
 X0 = np.array([0.5, 0.2, -1.0, 0.7, -0.3, 2.0])
 
 
-def gyro_model():
+#: a velocity-reverting transition (upper arm, forearm; 1/s^2) for the tests that take one
+KAPPA = (10.0, 4.0)
+
+
+def gyro_model(kappa=(0.0, 0.0)):
     return LimbModel(sensors=(Sensor("g1", "gyroscope", "upper", 0.0, 4e-4),
-                              Sensor("g2", "gyroscope", "forearm", 0.0, 4e-4)), name="gyros")
+                              Sensor("g2", "gyroscope", "forearm", 0.0, 4e-4)), name="gyros",
+                     kappa=kappa)
+
+
+def reference_F(model, dt=0.02):
+    """The model's transition over dt computed independently of limbkin: scipy's matrix
+    exponential of each link's drift (phi' = omega, omega' = alpha, alpha' = -kappa omega;
+    kappa = 0 is the paper's constant acceleration)."""
+    from scipy.linalg import block_diag, expm
+
+    def drift(k):
+        return np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -k, 0.0]])
+
+    return block_diag(*(expm(drift(k) * dt) for k in model.kappa))
 
 
 def simulate_linear(model, seed, n=T):
     """n samples at 50 Hz of the linear model from near X0: (time (n,), Z (n, 2))."""
     rng = np.random.default_rng(seed)
-    F = model.F(0.02)
+    F = reference_F(model)
     H = model.jacobian(np.zeros(6))[0]
     x = X0 + rng.standard_normal(6) * np.sqrt(model.Q_diag)
     Z = []
@@ -39,7 +56,7 @@ def textbook_kalman(model, Z, extra=None):
 
     ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows observed at every sample after the data
     (a second update); the log-likelihood stays the data's."""
-    F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
+    F, Q, R = reference_F(model), model.Q, np.diag(model.R_diag)
     H = model.jacobian(np.zeros(6))[0]
     x, P = X0.copy(), Q.copy()
     means, covs, ll = [], [], 0.0
@@ -60,8 +77,9 @@ def textbook_kalman(model, Z, extra=None):
     return np.array(means), np.array(covs), ll
 
 
-def test_ekf_is_the_exact_kalman_filter():
-    m = gyro_model()
+@pytest.mark.parametrize("kappa", [(0.0, 0.0), KAPPA])
+def test_ekf_is_the_exact_kalman_filter(kappa):
+    m = gyro_model(kappa)
     t, Z = simulate_linear(m, 0)
     res = filter(EKF(m, x0=X0), t, Z)
     mean, cov, ll = textbook_kalman(m, Z)

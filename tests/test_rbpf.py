@@ -125,15 +125,18 @@ def split_runs(methods, seeds, motion, duration):
     """I2A runs from the true first state, each method's filter seed the recording's:
     per method, the angles' scores (runs, 2), the rates' scores (runs, 4) and the angles'
     |error| / sd ratios (all samples of all runs, 2).  C-ERPF runs on the paper's
-    transition, every other method on the human-motion regimes."""
+    transition, every other method on the human-motion regimes, or on the built-in
+    transition it names (``"refit-filter+human-reverting"``)."""
+    from limbkin.model.regimes import BUILTIN
+
     model = LimbModel.preset("I2A")
-    human = with_regimes(model, HUMAN)
     out = {m: ([], [], []) for m in methods}
     for seed in seeds:
         rec = simulate(model, duration, 50.0, seed=seed, motion=motion)
         for meth in methods:
-            res = estimate(meth, model if meth == "c-erpf" else human, rec.time, rec.Z,
-                           seed=seed, x0=rec.truth[0])
+            name, _, transition = meth.partition("+")
+            md = model if name == "c-erpf" else with_regimes(model, BUILTIN[transition or "human"])
+            res = estimate(name, md, rec.time, rec.Z, seed=seed, x0=rec.truth[0])
             e = evaluate(res.mean, rec.truth, res.sd)
             angles, rates, ratios = out[meth]
             angles.append([e["score"]["phi1"], e["score"]["phi2"]])
@@ -145,17 +148,22 @@ def split_runs(methods, seeds, motion, duration):
 @pytest.mark.slow
 def test_rbpf_methods_beat_c_erpf_on_reaching_split():
     """I2A on reaching motion, fixed seeds: the online RBPF and the offline smoother (with
-    the human-motion regimes) beat the paper's C-ERPF on both angles by more than the
-    seed-to-seed spread (measured 10 x 50 s in the README; 3 x 20 s here)."""
-    runs = split_runs(("c-erpf", "rbpf", "rbpf-smoother"), (11, 12, 13), "reaching", 20.0)
+    the human-motion regimes, and the RBPF on the velocity-reverting ``human-reverting``)
+    beat the paper's C-ERPF on both angles by more than the seed-to-seed spread (measured
+    10 x 50 s in the README; 3 x 20 s here)."""
+    from limbkin.model.regimes import HUMAN_REVERTING
+
+    runs = split_runs(("c-erpf", "rbpf", "rbpf-smoother", "rbpf+human-reverting"), (11, 12, 13),
+                      "reaching", 20.0)
     base = runs["c-erpf"][0]
-    for meth in ("rbpf", "rbpf-smoother"):
+    for meth in ("rbpf", "rbpf-smoother", "rbpf+human-reverting"):
         s, _, r = runs[meth]
         spread = np.maximum(base.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
         assert np.all(s.mean(axis=0) + spread < base.mean(axis=0)), (meth, s.mean(0), base.mean(0))
         # the sd factors (fitted on other seeds) bring the +-1 sd coverage of both angles
         # closer to the nominal 68 % than the raw mixture sd (these runs: raw 0.25-0.35)
-        f = HUMAN.sd_scale_for(meth)[[0, 3]]
+        name, _, tr = meth.partition("+")
+        f = (HUMAN_REVERTING if tr else HUMAN).sd_scale_for(name)[[0, 3]]
         cal, raw = np.mean(r <= 1, axis=0), np.mean(r * f <= 1, axis=0)
         assert np.all(np.abs(cal - 0.683) < np.abs(raw - 0.683)), (meth, cal, raw)
 

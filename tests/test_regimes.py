@@ -5,6 +5,7 @@ import pytest
 
 from limbkin.errors import InputError
 from limbkin.estimators import filter, make_filter
+from limbkin.model.limb import transition_matrix
 from limbkin.model import LimbModel, Regimes, fit_regimes, model_from_toml, with_regimes
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
@@ -28,7 +29,7 @@ def test_human_regimes_are_the_documented_fit():
 
 def _simulate_switching(reg, n, rng):
     """States from the jump-Markov transition itself (constant acceleration + regime noise)."""
-    F = LimbModel.F(0.02)
+    F = transition_matrix(0.02)
     X = np.zeros((n, 6))
     X[0] = [0.5, 0, 0, 1.0, 0, 0]
     r = [0, 0]
@@ -249,3 +250,44 @@ def test_regimes_carry_sd_factors_through_toml_and_reject_bad_ones(tmp_path):
         TWO.with_sd_scale("rbpf", [1, 2, 3])
     with pytest.raises(InputError, match="unknown method"):
         TWO.with_sd_scale("c-erpf", [1] * 6)
+
+
+def test_velocity_reversion_travels_with_the_regimes_and_the_layout(tmp_path):
+    """A regime model's kappa reaches the model (with_regimes, a layout's regime table or
+    name, [transition] kappa next to q); bad or doubled values name the key."""
+    from dataclasses import replace
+
+    from limbkin.model.regimes import BUILTIN, HUMAN_REVERTING
+    assert BUILTIN["human-reverting"] is HUMAN_REVERTING
+    assert HUMAN_REVERTING.q == HUMAN.q and HUMAN_REVERTING.switch == HUMAN.switch
+    m = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
+    assert m.kappa == HUMAN_REVERTING.kappa and all(k > 0 for k in m.kappa)
+    assert with_regimes(LimbModel.preset("I2A"), HUMAN).kappa == (0.0, 0.0)
+    r = replace(TWO, kappa=(3.0, 7.5))
+    p = tmp_path / "k.toml"
+    p.write_text(LAYOUT + "[transition]\n" + r.as_toml() + "\n")
+    assert "kappa = [3, 7.5]" in r.as_toml() and "kappa" not in TWO.as_toml()
+    assert model_from_toml(p).kappa == (3.0, 7.5) and model_from_toml(p).regimes.kappa == (3.0, 7.5)
+    p.write_text(LAYOUT + '[transition]\nregimes = "human-reverting"\n')
+    assert model_from_toml(p).kappa == HUMAN_REVERTING.kappa
+    p.write_text(LAYOUT + "[transition]\nq = [1e-4, 1e-2, 25]\nkappa = [4]\n")
+    assert model_from_toml(p).kappa == (4.0, 4.0) and model_from_toml(p).regimes is None
+    p.write_text(LAYOUT + '[transition]\nregimes = "human"\nkappa = [2, 3]\n')
+    assert model_from_toml(p).kappa == (2.0, 3.0)
+    from limbkin.calibration import Calibration, layout_toml   # calibrate's writer keeps kappa
+
+    back = tmp_path / "back.toml"
+    for m in (model_from_toml(p), replace(LimbModel.preset("I2A"), kappa=(1.5, 0.0)),
+              with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)):
+        back.write_text(layout_toml(Calibration(m, {}, 0.0, {}, 0)))
+        assert model_from_toml(back).kappa == m.kappa
+    for text, match in (('regimes = "human-reverting"\nkappa = [2, 3]', "in one place"),
+                        ("q = [1e-4, 1e-2, 25]\nkappa = [-1, 3]", "transition.kappa"),
+                        ("q = [1e-4, 1e-2, 25]\nkappa = [1, 2, 3]", "transition.kappa"),
+                        ("q = [1e-4, 1e-2, 25]\nkappa = 'fast'", "transition.kappa")):
+        p.write_text(LAYOUT + "[transition]\n" + text + "\n")
+        with pytest.raises(InputError, match=match):
+            model_from_toml(p)
+    p.write_text(LAYOUT + "[transition]\n" + r.as_toml().replace("kappa = [3, 7.5]", "kappa = [3, -1]") + "\n")
+    with pytest.raises(InputError, match="kappa"):
+        model_from_toml(p)

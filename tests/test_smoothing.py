@@ -10,11 +10,12 @@ import pytest
 from limbkin.errors import InputError
 from limbkin.estimators import estimate
 from limbkin.estimators.smoothing import ieks, map_cost, rts_smooth
+from limbkin.model.limb import transition_matrix, transition_steps
 from limbkin.model import LimbModel, fit_transition_q, transition_residuals, with_q, with_regimes
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
-from test_linear_gaussian import X0, gyro_model, simulate_linear
+from test_linear_gaussian import KAPPA, X0, gyro_model, reference_F, simulate_linear
 
 
 def textbook_rts(model, Z, extra=None, q=None, P0=None):
@@ -22,7 +23,7 @@ def textbook_rts(model, Z, extra=None, q=None, P0=None):
     (N(X0, P0) if given).
     ``extra`` = (He (k, 6), Re (k,), ze (k,)): rows appended to every sample's observation.
     ``q`` (T, 6): per-step process noise diag(q[t]) on the step t-1 -> t instead of Q."""
-    F, Q, R = model.F(0.02), model.Q, np.diag(model.R_diag)
+    F, Q, R = reference_F(model), model.Q, np.diag(model.R_diag)
     H = model.jacobian(np.zeros(6))[0]
     if extra is not None:
         H = np.vstack([H, extra[0]])
@@ -53,12 +54,12 @@ def textbook_rts(model, Z, extra=None, q=None, P0=None):
 def loose_box(model):
     """The gyro model with bounds far away (the exact linear smoother has no bounds)."""
     return LimbModel(sensors=model.sensors, q=model.q, lower=(-1e3,) * 6, upper=(1e3,) * 6,
-                     name=model.name)
+                     name=model.name, kappa=model.kappa)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_rts_matches_textbook_smoother_on_linear_gaussian_model(seed):
-    m = loose_box(gyro_model())
+@pytest.mark.parametrize("seed, kappa", [(0, (0.0, 0.0)), (1, (0.0, 0.0)), (2, (0.0, 0.0)), (2, KAPPA)])
+def test_rts_matches_textbook_smoother_on_linear_gaussian_model(seed, kappa):
+    m = loose_box(gyro_model(kappa))
     t, Z = simulate_linear(m, seed)
     ms, Ps, _ = rts_smooth(m, t, Z, X0, m.Q)
     ref_m, ref_P = textbook_rts(m, Z)
@@ -159,7 +160,7 @@ def test_fit_q_recovers_the_variances_of_a_simulated_transition():
     has sd sqrt(2 / n); allow 4 of them."""
     q = np.array([1e-6, 1e-4, 0.3, 4e-6, 2e-4, 0.5])
     rng = np.random.default_rng(7)
-    F = LimbModel.F(0.02)
+    F = transition_matrix(0.02)
     recs = []
     for _ in range(4):
         X = np.empty((1500, 6))
@@ -192,7 +193,7 @@ def test_fit_q_uses_the_time_stamps_and_skips_missing_states():
 
 def test_step_transition_matrices_are_F_of_each_step():
     t = np.array([0.0, 0.01, 0.03, 0.1])
-    F = LimbModel.F_steps(t)
+    F = transition_steps(t)
     np.testing.assert_array_equal(F[0], np.eye(6))
     for k in range(1, 4):
-        np.testing.assert_allclose(F[k], LimbModel.F(t[k] - t[k - 1]), rtol=0, atol=1e-17)
+        np.testing.assert_allclose(F[k], transition_matrix(t[k] - t[k - 1]), rtol=0, atol=1e-17)

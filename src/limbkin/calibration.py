@@ -216,7 +216,12 @@ def layout_toml(cal: Calibration, source_doc: dict | None = None) -> str:
             out.append(f"tilt = {float(srcs.get('tilt', 0.0)) + cal.tilts.get(s.name, 0.0):.6g}")
     out += ["[bounds]", f"lower = {_toml_value(list(m.lower))}", f"upper = {_toml_value(list(m.upper))}"]
     # a regime model is written whole (its moment-matched q alone would lose it)
-    out += [m.regimes.as_toml()] if m.regimes is not None else ["[transition]", f"q = {_toml_value(list(m.q))}"]
+    # (with the model's velocity reversion, in the regime table or next to q)
+    if m.regimes is not None:
+        out += [replace(m.regimes, kappa=m.kappa).as_toml()]
+    else:
+        out += ["[transition]", f"q = {_toml_value(list(m.q))}"]
+        out += [f"kappa = {_toml_value(list(m.kappa))}"] if any(m.kappa) else []
     if m.posture is not None:
         out += ["[posture]", f"mean = [{m.posture.mean[0]!r}, {m.posture.mean[1]!r}]",
                 f"sd = [{m.posture.sd[0]!r}, {m.posture.sd[1]!r}]"]

@@ -32,10 +32,12 @@ METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; 
                "a C-EKF re-anchored by those fits every --every seconds, each sample answered at once; "
                "with --transition human)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
-TRANSITIONS = ("layout", "human")
+TRANSITIONS = ("layout", "human", "human-reverting")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
                    "or 'human' (hold / slow / moving regimes fitted to simulated arm motion; "
-                   "what rbpf, rbpf-smoother and map-smoother are for)")
+                   "what rbpf, rbpf-smoother and map-smoother are for) or 'human-reverting' "
+                   "(human's regimes with velocity reversion: the best online figures, for "
+                   "refit-filter and lag-smoother; not for the particle filters)")
 
 
 def _estimator_args(p, seed_help):
@@ -188,10 +190,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--motion", default="protocol", choices=MOTION_CHOICES,
                    help="simulated motion: the paper's protocol (default), or free reaching / "
                    "sinusoidal arm motion (harder for the I2A upper-arm/elbow split)")
-    r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD or METHOD+human (with "
-                   "the human-motion transition); default: ekf, c-ekf, erpf, c-erpf, "
-                   "rbpf+human, refit-filter+human, rbpf-smoother+human, map-smoother+human, "
-                   "lag-smoother+human")
+    r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD, METHOD+human (with "
+                   "the human-motion transition) or METHOD+human-reverting; default: ekf, c-ekf, erpf, c-erpf, "
+                   "rbpf+human, rbpf+human-reverting, refit-filter+human, refit-filter+human-reverting, "
+                   "rbpf-smoother+human, map-smoother+human, lag-smoother+human")
     r.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
                    help="the lag-smoother rows' delay (default 2; 0: within a second)")
     r.add_argument("--json", help="also write the full results to this JSON file")
@@ -477,7 +479,8 @@ def cmd_reproduce(a):
         from ..estimators import METHODS
 
         methods = [m.strip().lower() for m in a.methods.split(",") if m.strip()]
-        bad = [m for m in methods if m.split("+")[0] not in METHODS or m.split("+")[1:] not in ([], ["human"])]
+        bad = [m for m in methods if m.split("+")[0] not in METHODS
+               or m.split("+")[1:] not in ([], *([t] for t in TRANSITIONS[1:]))]
         if bad:
             raise InputError(f"--methods: unknown method '{bad[0]}': expected some of {', '.join(METHODS)}")
     res = reproduce(a.table, runs=a.runs, particles=a.particles, seed=a.seed, duration=a.duration,
@@ -645,7 +648,7 @@ def cmd_calibrate(a):
         if a.fit_q:
             from ..model import fit_transition_q, with_q
 
-            q = fit_transition_q([(t, Xs)])
+            q = fit_transition_q([(t, Xs)], kappa=model.kappa)
             cal = replace(cal, model=with_q(cal.model, q))
             print("transition q (ML on the reference): " + ", ".join(f"{v:.3g}" for v in q))
         if a.fit_posture:

@@ -80,6 +80,12 @@ class ParticleFilter(OnlineFilter):
                  seed: int = 0, x0=None, backend: str = "numba", threads: int = 1,
                  method: str | None = None):
         super().__init__(model, x0)
+        if any(model.kappa):
+            raise InputError(f"{method or 'the particle filters'}: the compiled kernels implement the "
+                             f"paper's constant-acceleration transition, and this model's has velocity "
+                             f"reversion (kappa = {list(model.kappa)}); use transition 'human' or the "
+                             f"layout's, or an EKF-based method (c-ekf, rbpf, map-smoother, "
+                             f"lag-smoother, refit-filter)")
         if int(n_particles) < 2:
             raise InputError(f"particles: expected at least 2, got {n_particles}")
         if proposal not in ("ekf", "transition"):

@@ -10,13 +10,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import kinematics as kin
-from ..model.limb import LimbModel
+from ..model.limb import transition_matrix
 
 LOG2PI = np.log(2.0 * np.pi)
 
 
 def _predict(X, dt):
-    F = LimbModel.F(dt)
+    F = transition_matrix(dt)      # the particle filters': constant acceleration
     return kin.wrap_state(X @ F.T)
 
 

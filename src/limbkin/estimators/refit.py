@@ -51,6 +51,13 @@ training seeds, :mod:`limbkin.experiments.sd_calibration`): the bridging C-EKF's
 covariance is overconfident about the split (raw, +-1 sd held phi1 50 % / 53 % of the time
 on reaching / sinusoidal evaluation runs, 43-71 % per run on the training runs).
 
+On the velocity-reverting transition (``--transition human-reverting``, README "Velocity
+reversion"; ``limbkin reproduce --table 5 --methods refit-filter+human-reverting``, same
+runs): phi1 / phi2 0.080 / 0.057 on reaching, 0.081 / 0.059 on sinusoidal motion and 0.104 /
+0.087 on the protocol, +-1 sd / +-2 sd holding phi1 63 / 87 %, 70 / 95 % and 40 / 64 % of the
+time (its own sd factors) -- the turns that the constant-acceleration transition kept the
+upper arm moving past are where reversion helps.
+
 With the defaults (``limbkin reproduce --table 5 --methods refit-filter+human``, I2A, 10 runs
 of 50 s, evaluation seeds 0-9): phi1 / phi2 0.099 / 0.071 on reaching, 0.134 / 0.100 on
 sinusoidal motion and 0.106 / 0.090 on the paper's protocol (``rbpf`` 0.117 / 0.083, 0.471 /

@@ -1,7 +1,8 @@
 """The paper's simulation study: Table 4 (C-ERPF over the four configurations) and Table 5
 (four methods on I2A), our numbers beside the published ones.
 
-Rows ``METHOD+human`` (beyond the paper) run on the human-motion transition.  Particle
+Rows ``METHOD+human`` (beyond the paper) run on the human-motion transition, rows
+``METHOD+human-reverting`` on its velocity-reverting form (README, "Velocity reversion").  Particle
 counts: ``particles`` for every particle method, else each method's default (3000; 1024
 for the RBPF methods).
 
@@ -45,13 +46,15 @@ PUBLISHED = {
 
 
 #: Table 5's rows: the paper's four methods, then limbkin's own (beyond the paper).  A row
-#: ``METHOD+human`` runs METHOD on the human-motion transition (limbkin.model.regimes).
-TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "refit-filter+human", "rbpf-smoother+human",
+#: ``METHOD+human`` runs METHOD on the human-motion transition (limbkin.model.regimes),
+#: ``METHOD+human-reverting`` on its velocity-reverting form.
+TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "rbpf+human-reverting", "refit-filter+human",
+                                        "refit-filter+human-reverting", "rbpf-smoother+human",
                                         "map-smoother+human", "lag-smoother+human")
 
 
 def table_rows(table: int, methods=None):
-    """(row label, layout, method) of a table; method may carry '+human'."""
+    """(row label, layout, method) of a table; method may carry '+human' or '+human-reverting'."""
     if table == 4:
         return [(cfg, cfg, "c-erpf") for cfg in PUBLISHED[4]]
     if table == 5:

@@ -31,6 +31,11 @@ covariance being overconfident about the split): factors 1.07-1.35.
 The other methods keep four training seeds (more seeds would change their published
 rows; not done).  It takes several minutes on one core; the result is stored in
 :data:`limbkin.model.regimes.HUMAN`.
+
+``HUMAN_REVERTING`` (HUMAN's regimes with velocity reversion) carries factors fitted the
+same way, ``fit_human_sd_scale(HUMAN_REVERTING, methods=...)`` with the same seeds and
+motions per method: ``refit-filter`` 1.00-1.21 (its raw bands are closer to nominal under
+velocity reversion than under HUMAN, where its factors are 1.07-1.35).
 """
 from __future__ import annotations
 
@@ -48,15 +53,17 @@ METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012)), "refit-filter": tuple(
 
 
 def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
-                       layout: str = "I2A", duration: float = 50.0, rate: float = 50.0) -> Regimes:
-    """``regimes`` with sd factors for every method of ``SD_SCALE_METHODS`` fitted on
+                       layout: str = "I2A", duration: float = 50.0, rate: float = 50.0,
+                       methods=SD_SCALE_METHODS) -> Regimes:
+    """``regimes`` with sd factors for every method of ``methods`` (default all of
+    ``SD_SCALE_METHODS``) fitted on
     simulated training motion (module doc: ``motions``, or the method's own of
     ``METHOD_MOTIONS``; ``seeds`` for every method if given, else the method's own of
     ``METHOD_SEEDS`` or ``TRAINING_SEEDS``); each run's filter seed is its recording's seed."""
     sensors = LimbModel.preset(layout)
     model = with_regimes(sensors, regimes)
     runs = {}                                  # (motion, seed) -> recording, simulated once
-    for method in SD_SCALE_METHODS:
+    for method in methods:
         own = METHOD_SEEDS.get(method, TRAINING_SEEDS) if seeds is None else seeds
         keys = [(motion, s) for motion in METHOD_MOTIONS.get(method, motions) for s in own]
         for motion, s in keys:

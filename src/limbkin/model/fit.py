@@ -16,17 +16,18 @@ import numpy as np
 
 from ..errors import InputError
 from .kinematics import ANGLE_INDICES, wrap_angle
-from .limb import LimbModel
+from .limb import LimbModel, transition_steps
 
 
-def transition_residuals(time, X) -> np.ndarray:
-    """One-step residuals (T-1, 6) of the constant-acceleration transition; NaN rows kept."""
+def transition_residuals(time, X, kappa=(0.0, 0.0)) -> np.ndarray:
+    """One-step residuals (T-1, 6) of the constant-acceleration transition (with ``kappa``,
+    the velocity-reverting one, :func:`~limbkin.model.limb.link_transition`); NaN rows kept."""
     time, X = np.asarray(time, float), np.asarray(X, float)
     if X.ndim != 2 or X.shape[1] != 6 or X.shape[0] != time.shape[0]:
         raise InputError(f"states must be (T, 6) with one row per time stamp, got {X.shape}")
     if np.any(~(np.diff(time) > 0)):
         raise InputError("time stamps must increase strictly")
-    F = LimbModel.F_steps(time)[1:]
+    F = transition_steps(time, kappa)[1:]
     R = np.empty((len(F), 6))
     for k in (0, 3):   # per link: a missing value of one link leaves the other's residuals
         b = slice(k, k + 3)
@@ -35,12 +36,13 @@ def transition_residuals(time, X) -> np.ndarray:
     return R
 
 
-def fit_transition_q(recordings, floor: float = 1e-12) -> tuple[float, ...]:
+def fit_transition_q(recordings, floor: float = 1e-12, kappa=(0.0, 0.0)) -> tuple[float, ...]:
     """ML diagonal Q (6 per-step variances) from ``[(time, X), ...]`` reference trajectories.
 
-    ``floor`` keeps every variance positive (a layout needs q > 0).
+    ``floor`` keeps every variance positive (a layout needs q > 0); ``kappa``: the
+    transition's velocity reversion (the model's), under which the residuals are taken.
     """
-    res = [transition_residuals(t, X) for t, X in recordings]
+    res = [transition_residuals(t, X, kappa) for t, X in recordings]
     R = np.concatenate(res) if res else np.empty((0, 6))
     R = R[np.all(np.isfinite(R), axis=1)]
     if len(R) < 2:
@@ -55,7 +57,8 @@ def with_q(model: LimbModel, q) -> LimbModel:
     return replace(model, q=tuple(float(v) for v in q), regimes=None)
 
 
-def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitted"):
+def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitted",
+                kappa=(0.0, 0.0)):
     """Jump-Markov transition noise (:class:`~limbkin.model.regimes.Regimes`) from
     ``[(time, X), ...]`` reference trajectories, per link:
 
@@ -66,12 +69,14 @@ def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitt
        is the matrix of label-transition counts plus one (Laplace), row-normalised.
 
     Components are ordered by their acceleration variance (regime 0 = the stillest).
+    ``kappa``: a velocity reversion (:func:`~limbkin.model.limb.link_transition`) under which
+    the residuals are taken; the returned model carries it.
     """
     from .regimes import Regimes
 
     if k < 1:
         raise InputError(f"regimes: expected k >= 1, got {k}")
-    res = [transition_residuals(t, X) for t, X in recordings]
+    res = [transition_residuals(t, X, kappa) for t, X in recordings]
     qs, switches = [], []
     for link in (0, 3):
         chunks = [r[:, link:link + 3] for r in res]
@@ -107,13 +112,15 @@ def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitt
             np.add.at(counts, (a[sel], b[sel]), 1.0)
         qs.append(V.tolist())
         switches.append((counts / counts.sum(axis=1, keepdims=True)).tolist())
-    return Regimes(q=tuple(qs), switch=tuple(switches), name=name)
+    return Regimes(q=tuple(qs), switch=tuple(switches), name=name, kappa=tuple(kappa))
 
 
 def with_regimes(model: LimbModel, regimes) -> LimbModel:
-    """``model`` with jump-Markov transition noise (and q set to its moment-matched mixture)."""
+    """``model`` with jump-Markov transition noise: q set to its moment-matched mixture and
+    the transition's velocity reversion ``kappa`` to the regime model's (None: the regimes
+    dropped, q and kappa kept)."""
     from dataclasses import replace
 
     if regimes is None:
         return replace(model, regimes=None)
-    return replace(model, regimes=regimes, q=regimes.mixture_q())
+    return replace(model, regimes=regimes, q=regimes.mixture_q(), kappa=regimes.kappa)

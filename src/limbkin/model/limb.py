@@ -4,7 +4,8 @@
 
 * the sensor layout (paper Table 2, geometry and noise of Table 3),
 * the observation function ``h`` and its analytic Jacobian (eqs. 3-5, 10-12),
-* the constant-acceleration transition ``F(dt)`` and its covariance ``Q`` (eqs. 6-8),
+* the constant-acceleration transition ``F(dt)`` (eqs. 6-8; optionally velocity-reverting,
+  :func:`link_transition`) and its covariance ``Q``,
 * the hard bounds ``b``, ``c`` of the configuration space C (eq. 9).
 
 Defaults are the values of §IV-C: ``Q = diag(1e-4, 1e-2, 25)`` per link (per step) and
@@ -72,6 +73,70 @@ PRESETS: dict[str, tuple[Sensor, ...]] = {
 DEFAULT_UPPER_LENGTH = 0.30
 
 
+def link_transition(dt, kappa: float = 0.0) -> np.ndarray:
+    """One link's transition matrix (3, 3) over a step ``dt`` (or (n, 3, 3) for an array of
+    steps), state (phi, omega, alpha).
+
+    ``kappa`` = 0: the paper's constant acceleration, eqs. (7)-(8),
+    ``[[1, dt, dt^2 / 2], [0, 1, dt], [0, 0, 1]]``.
+
+    ``kappa`` > 0 (1/s^2): *velocity reversion*, the exact discretisation of
+    phi' = omega, omega' = alpha, alpha' = -kappa omega (+ the white noise of Q): the rate
+    and acceleration turn like a harmonic oscillator of angular frequency w = sqrt(kappa),
+    and a hold (omega = alpha = 0) stays a hold::
+
+        [[1, sin(w dt) / w,  (1 - cos(w dt)) / kappa],
+         [0, cos(w dt),      sin(w dt) / w          ],
+         [0, -w sin(w dt),   cos(w dt)              ]]
+
+    (expm of the drift matrix; kappa -> 0 gives constant acceleration).  Why: under
+    constant acceleration a movement keeps its acceleration until the noise turns it, so at
+    the upper arm's turns a forearm-only filter keeps the arm moving past the turn; arm
+    movements are bounded, and their accelerations oppose their velocities on average (for
+    a sinusoid of frequency f exactly, kappa = (2 pi f)^2).  README, "Velocity reversion".
+    """
+    dt = np.asarray(dt, float)
+    out = np.zeros(dt.shape + (3, 3))
+    if kappa == 0.0:
+        out[..., 0, 0] = out[..., 1, 1] = out[..., 2, 2] = 1.0
+        out[..., 0, 1] = out[..., 1, 2] = dt
+        out[..., 0, 2] = 0.5 * dt * dt
+        return out
+    w = math.sqrt(kappa)
+    s, c = np.sin(w * dt), np.cos(w * dt)
+    out[..., 0, 0] = 1.0
+    out[..., 0, 1] = out[..., 1, 2] = s / w
+    out[..., 0, 2] = 2.0 * np.sin(0.5 * w * dt) ** 2 / kappa   # (1 - cos) / kappa, no cancellation
+    out[..., 1, 1] = out[..., 2, 2] = c
+    out[..., 2, 1] = -w * s
+    return out
+
+
+def transition_matrix(dt: float, kappa=(0.0, 0.0)) -> np.ndarray:
+    """The state's transition (6, 6) over a step ``dt``: :func:`link_transition` per link,
+    block-diagonal (``kappa``: the upper arm's and the forearm's reversion)."""
+    F = np.zeros((6, 6))
+    F[:3, :3] = link_transition(dt, kappa[0])
+    F[3:, 3:] = link_transition(dt, kappa[1])
+    return F
+
+
+def transition_steps(time, kappa=(0.0, 0.0)) -> np.ndarray:
+    """:func:`transition_matrix` for every step of a time base: (T, 6, 6), F[t] maps
+    x_{t-1} to x_t (F[0] is the identity)."""
+    dt = np.diff(np.asarray(time, float))
+    F = np.zeros((len(dt) + 1, 6, 6))
+    F[:, range(6), range(6)] = 1.0
+    for k, kap in zip((0, 3), kappa):
+        if kap == 0.0:           # the paper's constant acceleration, eqs. (7)-(8)
+            F[1:, k, k + 1] = dt
+            F[1:, k, k + 2] = 0.5 * dt * dt
+            F[1:, k + 1, k + 2] = dt
+        else:
+            F[1:, k:k + 3, k:k + 3] = link_transition(dt, kap)
+    return F
+
+
 @dataclass(frozen=True)
 class LimbModel:
     """Model of §II: 2-link chain, sensors, transition and configuration space.
@@ -81,6 +146,9 @@ class LimbModel:
     sensors : sequence of :class:`Sensor`
     upper_length : L, length of segment 1 (m)
     q : per-step transition variances, 6 values (phi1, omega1, alpha1, phi2, omega2, alpha2)
+    kappa : velocity reversion of the (upper arm, forearm) transition, 1/s^2 (0: the paper's
+        constant acceleration; :func:`link_transition`); :func:`limbkin.model.with_regimes`
+        sets it from a regime model that carries one
     regimes : optional :class:`~limbkin.model.regimes.Regimes` (hold / move switching noise);
         particle filters then draw each particle's regimes, and ``q`` should be the
         regimes' moment-matched variances (:func:`limbkin.model.with_regimes` sets both)
@@ -100,6 +168,7 @@ class LimbModel:
     name: str = "custom"
     regimes: object = None   # limbkin.model.regimes.Regimes: jump-Markov transition noise
     posture: object = None   # limbkin.model.posture.Posture: prior on the angles
+    kappa: tuple[float, float] = (0.0, 0.0)
     _cache: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     # ---- construction -------------------------------------------------------------
@@ -133,6 +202,11 @@ class LimbModel:
             raise InputError("transition q must be 6 positive variances")
         if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
             raise InputError("bounds: every lower bound must be below its upper bound")
+        kappa = tuple(float(v) for v in self.kappa)
+        if len(kappa) != 2 or any(not (math.isfinite(v) and v >= 0) for v in kappa):
+            raise InputError(f"transition kappa: expected 2 numbers >= 0 (upper arm, forearm; "
+                             f"1/s^2), got {list(self.kappa)}")
+        object.__setattr__(self, "kappa", kappa)
 
     # ---- layout -------------------------------------------------------------------
     @property
@@ -201,27 +275,16 @@ class LimbModel:
         return self._cache["table"]
 
     # ---- transition (eqs. 6-9) ----------------------------------------------------
-    @staticmethod
-    def F(dt: float) -> np.ndarray:
-        """Eqs. (7)-(8): block-diagonal constant-acceleration transition for step ``dt``."""
-        f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-        F = np.zeros((6, 6))
-        F[:3, :3] = f
-        F[3:, 3:] = f
-        return F
+    def F(self, dt: float) -> np.ndarray:
+        """Eqs. (7)-(8): block-diagonal transition for step ``dt`` -- the paper's constant
+        acceleration, or with :attr:`kappa` the velocity-reverting one
+        (:func:`link_transition`)."""
+        return transition_matrix(dt, self.kappa)
 
-    @staticmethod
-    def F_steps(time) -> np.ndarray:
+    def F_steps(self, time) -> np.ndarray:
         """:meth:`F` for every step of a time base: (T, 6, 6), F[t] maps x_{t-1} to x_t
-        (F[0] is the identity)."""
-        dt = np.diff(np.asarray(time, float))
-        F = np.zeros((len(dt) + 1, 6, 6))
-        F[:, range(6), range(6)] = 1.0
-        for k in (0, 3):
-            F[1:, k, k + 1] = dt
-            F[1:, k, k + 2] = 0.5 * dt * dt
-            F[1:, k + 1, k + 2] = dt
-        return F
+        (F[0] is the identity); :func:`transition_steps`."""
+        return transition_steps(time, self.kappa)
 
     def in_bounds(self, x) -> np.ndarray:
         """Indicator 1_[b, c](x) of eq. (9), for (N, 6) states."""
@@ -364,7 +427,7 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         t = doc["transition"]
         if not isinstance(t, dict):
             raise InputError(f"{source}: [transition] must be a table")
-        _unknown(t, {"q", "regimes"}, f"{source}: transition")
+        _unknown(t, {"q", "regimes", "kappa"}, f"{source}: transition")
         if "regimes" in t:
             from . import regimes as rg
 
@@ -379,6 +442,7 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
             else:
                 raise InputError(f"{source}: transition.regimes: expected a name or a table")
             kw["q"] = kw["regimes"].mixture_q()
+            kw["kappa"] = kw["regimes"].kappa
             if "q" in t:
                 raise InputError(f"{source}: transition: give either 'q' or 'regimes', not both")
         elif "q" not in t:
@@ -386,6 +450,14 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         else:
             q = _vec(t["q"], f"{source}: transition.q", sizes=(3, 6), positive=True)
             kw["q"] = q * 2 if len(q) == 3 else q
+        if "kappa" in t:
+            if "regimes" in t and any(kw["kappa"]):
+                raise InputError(f"{source}: transition: the regime model carries its own kappa; "
+                                 f"give it in one place")
+            k = _vec(t["kappa"], f"{source}: transition.kappa", sizes=(1, 2))
+            if any(v < 0 for v in k):
+                raise InputError(f"{source}: transition.kappa: expected numbers >= 0 (1/s^2), got {list(k)}")
+            kw["kappa"] = k * 2 if len(k) == 1 else k
     if "posture" in doc:
         from .posture import from_dict as posture_from_dict
 

@@ -21,6 +21,8 @@ evaluation seeds are 0-9); see the README for how it was measured and when to re
 It carries sd factors for the RBPF methods and the MAP and fixed-lag smoothers
 (:attr:`Regimes.sd_scale`), fitted on seeds 1000-1003 (the fixed-lag smoother's on 1000-1011,
 the regimes' own training seeds) by :mod:`limbkin.experiments.sd_calibration`.
+``HUMAN_REVERTING`` is the same noise on the velocity-reverting transition (kappa = 10 / s^2,
+:func:`~limbkin.model.limb.link_transition`), with sd factors of its own.
 """
 from __future__ import annotations
 
@@ -89,6 +91,10 @@ class Regimes:
     """Per link (upper arm, forearm): variances ``q[i]`` (K_i x 3) and switching ``switch[i]``
     (K_i x K_i, rows summing to 1).
 
+    ``kappa``: the velocity reversion (upper arm, forearm; 1/s^2) of the transition this
+    noise goes with (:func:`~limbkin.model.limb.link_transition`; 0: constant
+    acceleration); :func:`~limbkin.model.with_regimes` puts it on the model.
+
     ``sd_scale``: optional ((method, (6 factors)), ...) for methods of ``SD_SCALE_METHODS``:
     the factors on the standard deviations that method reports with this motion model,
     fitted by :func:`limbkin.metrics.fit_sd_scale` on training runs (the covariance is
@@ -101,6 +107,7 @@ class Regimes:
     switch: tuple
     name: str = "custom"
     sd_scale: tuple = ()
+    kappa: tuple = (0.0, 0.0)
 
     def __post_init__(self):
         q = tuple(tuple(tuple(float(v) for v in row) for row in link) for link in self.q)
@@ -129,6 +136,11 @@ class Regimes:
             if len(f) != 6 or any(not (v > 0 and np.isfinite(v)) for v in f):
                 raise InputError(f"regimes: sd_scale_{meth.replace('-', '_')}: expected 6 positive factors")
         object.__setattr__(self, "sd_scale", sc)
+        kappa = tuple(float(v) for v in self.kappa)
+        if len(kappa) != 2 or any(not (np.isfinite(v) and v >= 0) for v in kappa):
+            raise InputError(f"regimes: kappa: expected 2 numbers >= 0 (upper arm, forearm; "
+                             f"1/s^2), got {list(self.kappa)}")
+        object.__setattr__(self, "kappa", kappa)
         # rows as given to 1e-6 (printed tables); used exactly normalised
         s = tuple(tuple(tuple(v / sum(r) for v in r) for r in link) for link in s)
         object.__setattr__(self, "switch", s)
@@ -224,6 +236,7 @@ class Regimes:
         return "\n".join(["[transition.regimes]"] +
                          [f"q_{link} = {mat(self.q[i])}" for i, link in enumerate(LINKS)] +
                          [f"switch_{link} = {mat(self.switch[i])}" for i, link in enumerate(LINKS)] +
+                         ([f"kappa = [{self.kappa[0]:.8g}, {self.kappa[1]:.8g}]"] if any(self.kappa) else []) +
                          [f"sd_scale_{meth.replace('-', '_')} = [" + ", ".join(f"{v:.6g}" for v in f) + "]"
                           for meth, f in self.sd_scale])
 
@@ -255,23 +268,38 @@ HUMAN = Regimes(
               ("lag-smoother", (1.325266, 1.516382, 1.016919, 1.328305, 1.398817, 0.99121)),
               ("refit-filter", (1.354232, 1.342974, 1.081331, 1.328469, 1.199171, 1.074372))))
 
+#: ``HUMAN``'s regimes with velocity reversion kappa = 10 / s^2 on both links
+#: (:func:`~limbkin.model.limb.link_transition`): the variances and switching are HUMAN's
+#: (fitted under constant acceleration); kappa was chosen on training seeds 1000-1007 of
+#: sinusoidal motion among 0 / 4 / 10 / 25 (refit-filter phi1 0.044 / 0.039 / 0.032 / 0.046)
+#: and checked on reaching (0.084 -> 0.068); README, "Velocity reversion".  Its sd factors
+#: were fitted as HUMAN's (:mod:`limbkin.experiments.sd_calibration`), for the methods listed.
+HUMAN_REVERTING = Regimes(
+    q=HUMAN.q, switch=HUMAN.switch, name="human-reverting", kappa=(10.0, 10.0),
+    sd_scale=(("rbpf", (2.803368, 2.262722, 1.914551, 2.902168, 2.086498, 1.725212)),
+              ("rbpf-smoother", (3.190913, 2.925331, 2.018417, 2.932131, 2.695715, 1.872776)),
+              ("map-smoother", (1.111343, 1.108826, 0.917277, 1.117479, 1.063088, 0.874661)),
+              ("lag-smoother", (1.162941, 1.144107, 0.920159, 1.164276, 1.097692, 0.882665)),
+              ("refit-filter", (1.213785, 1.117834, 0.996713, 1.212166, 1.052, 0.998665))))
+
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
-BUILTIN = {"human": HUMAN}
+BUILTIN = {"human": HUMAN, "human-reverting": HUMAN_REVERTING}
 
 
 def from_dict(d: dict, where: str) -> Regimes:
     keys = {f"{p}_{link}" for p in ("q", "switch") for link in LINKS}
     optional = {f"sd_scale_{meth.replace('-', '_')}": meth for meth in SD_SCALE_METHODS}
-    extra = set(d) - keys - set(optional)
+    extra = set(d) - keys - set(optional) - {"kappa"}
     if extra:
         raise InputError(f"{where}: unknown key '{sorted(extra)[0]}' (expected "
-                         f"{', '.join(sorted(keys | set(optional)))})")
+                         f"{', '.join(sorted(keys | set(optional) | {'kappa'}))})")
     missing = keys - set(d)
     if missing:
         raise InputError(f"{where}: missing key '{sorted(missing)[0]}'")
     try:
         return Regimes(q=(d["q_upper"], d["q_forearm"]), switch=(d["switch_upper"], d["switch_forearm"]),
-                       name=where, sd_scale=tuple((meth, d[k]) for k, meth in optional.items() if k in d))
+                       name=where, sd_scale=tuple((meth, d[k]) for k, meth in optional.items() if k in d),
+                       kappa=tuple(d.get("kappa", (0.0, 0.0))))
     except (TypeError, ValueError) as e:
         raise InputError(f"{where}: expected arrays of numbers ({e})") from None
     except InputError as e:
