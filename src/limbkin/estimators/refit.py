@@ -36,14 +36,15 @@ between the full ones (the warm start only, 3 iterations and the refinement, eve
 seeds): not kept; nor restarting the bridge from the solve's mixture covariance (the
 spread of its minima included, tempered weights) instead of the best minimum's: 0.0875 /
 0.0428 against 0.0888 / 0.0427 (training seeds 1000-1003).
-Where the misses are (README, "Not met online"): mostly at the fits' own newest samples
+Where the misses were before velocity reversion (README, "Online"): mostly at the fits' own newest samples
 (mean |phi1 error| 0.103 rad there, 0.146 rad 13-24 samples later, 0.129 rad over all
 samples on sinusoidal motion), at
 the upper arm's turns, where the data so far favour a split that keeps the upper arm moving;
 tempered mean weights, extra starts with the upper arm held or turned over the last 1-2 s,
 minima kept apart by their newest sample, a human posture prior and a constant-jerk fit did
 not move that (measured, not kept; from the true split's start the fits mostly end in a
-minimum of higher J).
+minimum of higher J).  A motion model whose accelerations oppose the velocity did: the
+velocity-reverting transition below.
 
 The reported covariances -- the solve's mixture, or the C-EKF's -- are scaled by the sd
 factors the regime model carries for ``refit-filter`` (``calibrated_sd``; fitted on
