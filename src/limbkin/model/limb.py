@@ -126,14 +126,9 @@ def transition_steps(time, kappa=(0.0, 0.0)) -> np.ndarray:
     x_{t-1} to x_t (F[0] is the identity)."""
     dt = np.diff(np.asarray(time, float))
     F = np.zeros((len(dt) + 1, 6, 6))
-    F[:, range(6), range(6)] = 1.0
+    F[0] = np.eye(6)
     for k, kap in zip((0, 3), kappa):
-        if kap == 0.0:           # the paper's constant acceleration, eqs. (7)-(8)
-            F[1:, k, k + 1] = dt
-            F[1:, k, k + 2] = 0.5 * dt * dt
-            F[1:, k + 1, k + 2] = dt
-        else:
-            F[1:, k:k + 3, k:k + 3] = link_transition(dt, kap)
+        F[1:, k:k + 3, k:k + 3] = link_transition(dt, kap)
     return F
 
 
