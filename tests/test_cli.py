@@ -292,7 +292,7 @@ def test_the_velocity_reverting_transition_from_the_command_line(tmp_path):
     assert np.max(np.abs(got - estimate("refit-filter", with_regimes(sensors, HUMAN), time, Z).mean)) > 1e-3
     p = run("estimate", rec, "--method", "c-erpf", "--transition", "human-reverting", "--particles", "64",
             "-o", est)
-    assert p.returncode == 2 and "kappa" in p.stderr and "Traceback" not in p.stderr
+    assert p.returncode == 2 and "c-erpf: " in p.stderr and "kappa" in p.stderr and "Traceback" not in p.stderr
     out = tmp_path / "r.json"
     assert main(["reproduce", "--table", "5", "--runs", "1", "--duration", "4", "--workers", "1",
                  "--motion", "sinusoidal", "--methods", "c-ekf+human-reverting", "--json", str(out)]) == 0

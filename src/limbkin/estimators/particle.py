@@ -80,12 +80,6 @@ class ParticleFilter(OnlineFilter):
                  seed: int = 0, x0=None, backend: str = "numba", threads: int = 1,
                  method: str | None = None):
         super().__init__(model, x0)
-        if any(model.kappa):
-            raise InputError(f"{method or 'the particle filters'}: the compiled kernels implement the "
-                             f"paper's constant-acceleration transition, and this model's has velocity "
-                             f"reversion (kappa = {list(model.kappa)}); use transition 'human' or the "
-                             f"layout's, or an EKF-based method (c-ekf, rbpf, map-smoother, "
-                             f"lag-smoother, refit-filter)")
         if int(n_particles) < 2:
             raise InputError(f"particles: expected at least 2, got {n_particles}")
         if proposal not in ("ekf", "transition"):
@@ -114,6 +108,12 @@ class ParticleFilter(OnlineFilter):
         self.method = method or {("ekf", True): "c-erpf", ("ekf", False): "erpf",
                                  ("transition", True): "bootstrap",
                                  ("transition", False): "bootstrap-unconstrained"}[(proposal, constrained)]
+        if any(model.kappa):
+            raise InputError(f"{self.method}: the particle filters' compiled kernels implement the "
+                             f"paper's constant-acceleration transition, and this model's has velocity "
+                             f"reversion (kappa = {list(model.kappa)}); use transition 'human' or the "
+                             f"layout's, or an EKF-based method (c-ekf, rbpf, map-smoother, "
+                             f"lag-smoother, refit-filter)")
         self.rng = CounterRNG(seed, backend)
         self.X = None       # (N, 6), Fortran order: X.T is the kernels' (6, N) SoA view
         self.logw = None
