@@ -132,16 +132,15 @@ def check_velocity_reversion(runs, motion):
     b = runs["c-erpf"][0]
     spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
     assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (motion, s.mean(0), b.mean(0))
-    if motion == "sinusoidal":
-        d = runs["refit-filter"][0] - s
-        se = d.std(axis=0, ddof=1) / np.sqrt(len(d))
-        assert np.all(d.mean(axis=0) > 2 * se), (motion, d.mean(0), se)
     if motion == "reaching":
         f = HUMAN_REVERTING.sd_scale_for("refit-filter")[[0, 3]]
         for k, nominal in ((1, 0.683), (2, 0.954)):
             cal, raw = np.mean(r <= k, axis=0), np.mean(r * f <= k, axis=0)
             assert np.all(np.abs(cal - nominal) < np.abs(raw - nominal)), (motion, k, cal, raw)
     else:
+        d = runs["refit-filter"][0] - s
+        se = d.std(axis=0, ddof=1) / np.sqrt(len(d))
+        assert np.all(d.mean(axis=0) > 2 * se), (motion, d.mean(0), se)
         c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
         assert np.all((c1 >= 0.55) & (c1 <= 0.85)), (motion, c1)
         assert np.all((c2 >= 0.85) & (c2 <= 0.99)), (motion, c2)

@@ -37,7 +37,8 @@ TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper
                    "or 'human' (hold / slow / moving regimes fitted to simulated arm motion; "
                    "what rbpf, rbpf-smoother and map-smoother are for) or 'human-reverting' "
                    "(human's regimes with velocity reversion: the best online figures, for "
-                   "refit-filter and lag-smoother; not for the particle filters)")
+                   "refit-filter, lag-smoother --lag 0 and, on reaching-like motion, rbpf; "
+                   "not for the particle filters)")
 
 
 def _estimator_args(p, seed_help):

@@ -34,8 +34,10 @@ rows; not done).  It takes several minutes on one core; the result is stored in
 
 ``HUMAN_REVERTING`` (HUMAN's regimes with velocity reversion) carries factors fitted the
 same way, ``fit_human_sd_scale(HUMAN_REVERTING, methods=...)`` with the same seeds and
-motions per method: ``refit-filter`` 1.00-1.21 (its raw bands are closer to nominal under
-velocity reversion than under HUMAN, where its factors are 1.07-1.35).
+motions per method: ``rbpf`` 1.73-2.90, ``rbpf-smoother`` 1.87-3.19, ``map-smoother``
+0.87-1.12, ``lag-smoother`` 0.88-1.16 and ``refit-filter`` 1.00-1.21 (HUMAN's: 1.52-1.87,
+1.80-2.48, 0.97-1.48, 0.99-1.52 and 1.07-1.35: the smoothers' and the refit filter's raw
+bands are closer to nominal under velocity reversion, the RBPF's further from it).
 """
 from __future__ import annotations
 

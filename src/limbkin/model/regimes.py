@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import InputError
+from .limb import check_kappa
 
 LINKS = ("upper", "forearm")
 
@@ -136,11 +137,7 @@ class Regimes:
             if len(f) != 6 or any(not (v > 0 and np.isfinite(v)) for v in f):
                 raise InputError(f"regimes: sd_scale_{meth.replace('-', '_')}: expected 6 positive factors")
         object.__setattr__(self, "sd_scale", sc)
-        kappa = tuple(float(v) for v in self.kappa)
-        if len(kappa) != 2 or any(not (np.isfinite(v) and v >= 0) for v in kappa):
-            raise InputError(f"regimes: kappa: expected 2 numbers >= 0 (upper arm, forearm; "
-                             f"1/s^2), got {list(self.kappa)}")
-        object.__setattr__(self, "kappa", kappa)
+        object.__setattr__(self, "kappa", check_kappa(self.kappa, "regimes: kappa"))
         # rows as given to 1e-6 (printed tables); used exactly normalised
         s = tuple(tuple(tuple(v / sum(r) for v in r) for r in link) for link in s)
         object.__setattr__(self, "switch", s)
@@ -299,7 +296,7 @@ def from_dict(d: dict, where: str) -> Regimes:
     try:
         return Regimes(q=(d["q_upper"], d["q_forearm"]), switch=(d["switch_upper"], d["switch_forearm"]),
                        name=where, sd_scale=tuple((meth, d[k]) for k, meth in optional.items() if k in d),
-                       kappa=tuple(d.get("kappa", (0.0, 0.0))))
+                       kappa=d.get("kappa", (0.0, 0.0)))
     except (TypeError, ValueError) as e:
         raise InputError(f"{where}: expected arrays of numbers ({e})") from None
     except InputError as e:
