@@ -290,6 +290,12 @@ def test_the_velocity_reverting_transition_from_the_command_line(tmp_path):
     np.testing.assert_allclose(got, estimate("refit-filter", with_regimes(sensors, HUMAN_REVERTING),
                                              time, Z).mean, atol=1e-5)
     assert np.max(np.abs(got - estimate("refit-filter", with_regimes(sensors, HUMAN), time, Z).mean)) > 1e-3
+    # refit-rbpf by name, with its particle count and seed, and the RBPF's regime columns
+    assert main(["estimate", str(rec), "--method", "refit-rbpf", "--transition", "human-reverting",
+                 "--particles", "32", "--seed", "5", "-o", str(est)]) == 0
+    np.testing.assert_allclose(read_states(est)[1], estimate(
+        "refit-rbpf", with_regimes(sensors, HUMAN_REVERTING), time, Z, n_particles=32, seed=5).mean, atol=1e-5)
+    assert "p_regime0_upper" in est.read_text().splitlines()[0]
     p = run("estimate", rec, "--method", "c-erpf", "--transition", "human-reverting", "--particles", "64",
             "-o", est)
     assert p.returncode == 2 and "c-erpf: " in p.stderr and "kappa" in p.stderr and "Traceback" not in p.stderr

@@ -30,7 +30,8 @@ METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; 
                "map-smoother: best on I2A arm motion) | lag-smoother (streaming MAP fits, each "
                "sample answered --lag seconds late; with --transition human) | refit-filter (online: "
                "a C-EKF re-anchored by those fits every --every seconds, each sample answered at once; "
-               "with --transition human)")
+               "with --transition human) | refit-rbpf (online: an RBPF, --particles default 512, "
+               "re-anchored by those fits where their split disagrees; with --transition human-reverting)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
 TRANSITIONS = ("layout", "human", "human-reverting")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
@@ -46,7 +47,7 @@ def _estimator_args(p, seed_help):
     p.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
     p.add_argument("--method", default="c-erpf", help=METHOD_HELP)
     p.add_argument("--particles", type=_positive_int, default=None,
-                   help="particle count (default 3000; rbpf, rbpf-smoother, map-smoother 1024)")
+                   help="particle count (default 3000; rbpf, rbpf-smoother, map-smoother 1024; refit-rbpf 512)")
     p.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     p.add_argument("--seed", type=int, default=0, help=seed_help)
     p.add_argument("--window", type=_nonnegative_float, default=None, metavar="SECONDS",
@@ -58,14 +59,14 @@ def _estimator_args(p, seed_help):
                    help="lag-smoother: answer each sample at least this many seconds late, at most "
                         "one second more (default 2; 0: within a second)")
     p.add_argument("--every", type=_positive_float, default=None, metavar="SECONDS",
-                   help="lag-smoother, refit-filter: seconds between the fits of the last 30 s "
-                        "(default 1 and 0.5; fewer fits cost less and answer worse)")
+                   help="lag-smoother, refit-filter, refit-rbpf: seconds between the fits of the last 30 s "
+                        "(default 1, 0.5 and 0.5; fewer fits cost less and answer worse)")
     p.add_argument("--regime-rounds", type=_nonnegative_int, default=None, metavar="N",
-                   help="map-smoother, lag-smoother, refit-filter with regimes: rounds of the regime refinement "
+                   help="map-smoother, lag-smoother, refit-filter, refit-rbpf with regimes: rounds of the regime refinement "
                         "(each step's own Q from the regimes' posterior; default 1, 0: off; "
                         "README, 'Methods in brief')")
     p.add_argument("--raw-sd", action="store_true",
-                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother, refit-filter: report the method's own sd, without the motion "
+                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother, refit-filter, refit-rbpf: report the method's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
 
 

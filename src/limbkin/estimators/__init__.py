@@ -25,6 +25,9 @@ smoother   each sample answered at least ``lag_s`` (2 s) late
 refit-     online: a C-EKF re-anchored every 0.5 s by the lag smoother's    beyond
 filter     fit of the last 30 s; each sample answered at once
            (:class:`~limbkin.estimators.refit.RefitFilter`)
+refit-     online: an RBPF (512 particles) answers each sample; the same   beyond
+rbpf       fits every 0.5 s re-anchor it where their split disagrees
+           (:class:`~limbkin.estimators.refit.RefitRBPF`)
 ========== ============================================================== =============
 
 ``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
@@ -33,7 +36,8 @@ filters through :func:`filter`, the offline ``rbpf-smoother`` through
 :class:`~limbkin.estimators.mapsmoother.MAPSmoother`, ``lag-smoother`` through
 :meth:`~limbkin.estimators.fixedlag.FixedLagSmoother.smooth` (the answers as the stream
 would have given them, ``lag_s`` late).  Default particle counts: 3000 for the
-particle filters (the paper's), 1024 for the RBPF (each of its particles is a whole EKF).
+particle filters (the paper's), 1024 for the RBPF (each of its particles is a whole EKF),
+512 for ``refit-rbpf``'s RBPF.
 """
 from __future__ import annotations
 
@@ -45,17 +49,18 @@ from .results import Estimate, FilterResult
 from .rbpf import RBPF, RBPFSmoother
 from .mapsmoother import MAPSmoother
 from .fixedlag import FixedLagSmoother
-from .refit import RefitFilter
+from .refit import RefitFilter, RefitRBPF
 
-ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf", "refit-filter")
+ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf", "refit-filter",
+                  "refit-rbpf")
 OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
 #: answers a fixed time late, as the data stream in (bounded memory: no windows needed)
 LAGGED_METHODS = ("lag-smoother",)
-DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024}
+DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024, "refit-rbpf": 512}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother",
-                   "refit-filter")   # use a posture prior
+                   "refit-filter", "refit-rbpf")   # use a posture prior
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
                     "threads", "calibrated_sd", "lag_s", "regime_rounds", "every_s"}
 
@@ -85,7 +90,7 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     only; Kalman filters have none of these parts and accept and ignore them, the RBPF uses
     only ``ess_threshold``, ``backend`` and ``calibrated_sd`` (apply the regime model's sd
     factors, default True), ``refit-filter`` only ``calibrated_sd``, ``regime_rounds`` and
-    ``every_s``, and the point-particle filters ignore ``calibrated_sd``, so one
+    ``every_s``, ``refit-rbpf`` those and ``ess_threshold`` and ``backend``, and the point-particle filters ignore ``calibrated_sd``, so one
     call serves every method.  Unknown option names are an error
     for every method.  ``n_particles``: None for the method's default (see above).
     """
@@ -101,6 +106,10 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     if key == "refit-filter":
         return RefitFilter(model, x0=x0, **_given(particle_options, ("calibrated_sd", "regime_rounds",
                                                                       "every_s")))
+    if key == "refit-rbpf":
+        return RefitRBPF(model, n_particles, seed=seed, x0=x0,
+                         **_given(particle_options, ("calibrated_sd", "regime_rounds", "every_s",
+                                                     "ess_threshold", "backend")))
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
@@ -162,6 +171,6 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
 
 
 __all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "LAGGED_METHODS", "POSTURE_METHODS", "estimate",
-           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother", "RefitFilter",
+           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother", "RefitFilter", "RefitRBPF",
            "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

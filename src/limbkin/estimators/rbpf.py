@@ -423,6 +423,16 @@ class RBPF(OnlineFilter):
                         loglik=float(ll), n_missing=int(np.sum(~np.isfinite(z))),
                         collapsed=bool(ll == -np.inf), regime_probs=probs, minor_mode=minor)
 
+    def reanchor(self, mean, cov) -> None:
+        """Set every particle's EKF to ``mean`` (6,) and ``cov`` (6, 6) (projected into the
+        box), with equal weights; the particles' regimes are kept.  Used by ``refit-rbpf``
+        (:class:`~limbkin.estimators.refit.RefitRBPF`) when a solve disagrees with the filter."""
+        if self.m is None:
+            raise RuntimeError("reanchor: the filter has not had its first sample")
+        self.m = np.tile(self.model.project(np.asarray(mean, float).reshape(6)), (self.N, 1))
+        self.P = np.tile(0.5 * (np.asarray(cov, float) + np.asarray(cov, float).T), (self.N, 1, 1))
+        self.logw = np.full(self.N, -math.log(self.N))
+
     def lineage(self, j: int) -> np.ndarray:
         """Particle indices (T,) of the ancestry of final particle ``j`` (needs history)."""
         T = len(self.ancestors)

@@ -1,4 +1,5 @@
-"""Refit filter: every sample answered at once, by a C-EKF re-anchored by frequent MAP fits.
+"""Refit filters: every sample answered at once, by a C-EKF (``refit-filter``) or an RBPF
+(``refit-rbpf``) re-anchored by frequent MAP fits.
 
 The online form of :mod:`limbkin.estimators.fixedlag` (``refit-filter``).  Each sample
 is answered as it arrives, from the data up to it (strictly causal, zero delay):
@@ -66,6 +67,11 @@ sinusoidal motion and 0.106 / 0.090 on the paper's protocol (``rbpf`` 0.117 / 0.
 time.  On the RepoIMU pendulum with the posture prior (``limbkin pendulum``): IAG 0.072 /
 0.053, IA 0.066 / 0.061 (C-ERPF 0.223 / 0.099 and 0.211 / 0.090 in the same run).
 
+``refit-rbpf`` (:class:`RefitRBPF`) keeps the solves and replaces the bridging C-EKF's
+answers by an RBPF's, which the solves re-anchor only where their split disagrees with it:
+on reaching-like motion the RBPF's regimes keep the split still through holds, and on slow
+continuous motion the solves pull it out of the wrong splits it settles into (class doc).
+
 Cost: the fixed-lag smoother's solve 1 / ``every_s`` times a second, plus one C-EKF step per
 sample: 1.9 times ``lag-smoother``'s computing per second of data (``limbkin bench``, one
 run); the sample that runs a solve takes the solve's time before its answer (README,
@@ -73,15 +79,22 @@ run); the sample that runs a solve takes the solve's time before its answer (REA
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ..errors import InputError
+from ..model.kinematics import ANGLE_INDICES, wrap_angle
 from ..model.limb import LimbModel
 from .base import OnlineFilter
 from .fixedlag import FixedLagSmoother
-from .rbpf import _sd_scale, mixture_moments, scale_cov
+from .rbpf import RBPF, _sd_scale, mixture_moments, scale_cov
 from .results import Estimate
 
 #: seconds between the solves that re-anchor the filter (module doc)
 EVERY_S = 0.5
+#: refit-rbpf: its RBPF's particles, and the squared distance of the two angles beyond
+#: which a solve re-anchors the RBPF (:class:`RefitRBPF`)
+RBPF_PARTICLES = 512
+GATE = 2.0
 
 
 class RefitFilter(OnlineFilter):
@@ -123,6 +136,17 @@ class RefitFilter(OnlineFilter):
     def n_hold_fallbacks(self) -> int:
         return self._core.n_hold_fallbacks
 
+    def _solve(self):
+        """The fixed-lag solve, due at the sample just received: the mixture of its minima
+        read at its newest sample (mean (6,), cov (6, 6), minor-mode mass); the bridge is
+        restarted from its best minimum there."""
+        core = self._core
+        a, k, w, band_w, means, covs = core._fit()
+        mean, cov, minor = mixture_moments(w, means[:, -1:], covs[:, -1:], None, band_w)
+        core._settle(a, k + 1)
+        self.n_solves += 1
+        return mean[0], cov[0], float(minor[0])
+
     def _initialise(self, z, time) -> Estimate:
         return self._answer(z, time)
 
@@ -130,16 +154,86 @@ class RefitFilter(OnlineFilter):
         return self._answer(z, time)
 
     def _answer(self, z, time) -> Estimate:
-        core = self._core
-        est, due = core._receive(z, time)
+        est, due = self._core._receive(z, time)
         if due:
-            a, k, w, band_w, means, covs = core._fit()
-            mean, cov, minor = mixture_moments(w, means[:, -1:], covs[:, -1:], None, band_w)
-            core._settle(a, k + 1)
-            mean, cov, self._minor = mean[0], cov[0], float(minor[0])
-            self.n_solves += 1
+            mean, cov, self._minor = self._solve()
         else:
             mean, cov = est.mean, est.cov
         return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), loglik=est.loglik,
                         n_missing=est.n_missing, minor_mode=self._minor)
 
+
+def split_distance(mean_a, cov_a, mean_b, cov_b) -> float:
+    """Squared Mahalanobis distance between two estimates' angles (phi1, phi2), differences
+    wrapped to ]-pi, pi], under the sum of their two angle covariances; +inf where that sum
+    is singular."""
+    ang = list(ANGLE_INDICES)
+    d = wrap_angle(np.asarray(mean_a, float)[ang] - np.asarray(mean_b, float)[ang])
+    S = np.asarray(cov_a, float)[np.ix_(ang, ang)] + np.asarray(cov_b, float)[np.ix_(ang, ang)]
+    try:
+        return float(d @ np.linalg.solve(S, d))
+    except np.linalg.LinAlgError:
+        return float("inf")
+
+
+class RefitRBPF(RefitFilter):
+    """``refit-rbpf``: the refit filter's solves gating an RBPF (online, each sample at once).
+
+    An RBPF (:class:`~limbkin.estimators.rbpf.RBPF`, ``n_particles`` regime-sampling
+    particles, each a C-EKF) runs on every sample and gives the answer; every ``every_s``
+    seconds the refit filter's solve (the fixed-lag smoother's multi-start fit of the last
+    ``window_s`` seconds, :class:`RefitFilter`) runs too, and where its newest sample's
+    split disagrees with the RBPF's -- the squared distance of the two angles
+    (:func:`split_distance`, under the sum of both raw covariances) above ``gate`` -- the
+    RBPF is re-anchored to the solve (every particle's EKF set to the solve's mixture mean
+    and covariance, equal weights, regimes kept; :meth:`RBPF.reanchor`) and that sample is
+    answered by the solve.  The solve's own bridging C-EKF still runs: it is the next
+    solve's warm start.
+
+    Why: the RBPF's regimes keep the split still while the upper arm holds (reaching-like
+    motion: ``rbpf`` beats ``refit-filter``), but it settles into wrong splits on slow
+    continuous motion (sinusoidal), which the solves' search over splits finds and corrects.
+    Measured on training seeds 1000-1007 (50 s, I2A, phi1 reaching / sinusoidal, raw runs;
+    README, "Online"): ``refit-filter`` 0.068 / 0.032, ``rbpf`` 0.052 / 0.108, an RBPF
+    re-anchored at every solve (256 particles) 0.062 / 0.038, gate 9 (512) 0.047 / 0.049,
+    gate 2 (512) 0.052 / 0.042 -- so gate 2 and 512 particles by default.
+
+    The reported covariance (the RBPF's mixture, or the solve's at a re-anchoring sample) is
+    scaled by the regime model's factors for ``refit-rbpf`` (``calibrated_sd``;
+    :mod:`limbkin.experiments.sd_calibration`).  ``regime_probs``, ``ess`` and
+    ``resampled`` are the RBPF's; ``minor_mode`` the RBPF's, or the solve's at a
+    re-anchoring sample; ``loglik`` the RBPF's predictive likelihood.  ``n_resets`` counts
+    the re-anchorings.  Random numbers: the RBPF's (``seed``); same seed, same answers.
+    """
+
+    method = "refit-rbpf"
+
+    def __init__(self, model: LimbModel, n_particles: int = RBPF_PARTICLES, *, seed: int = 0,
+                 every_s: float = EVERY_S, x0=None, calibrated_sd: bool = True,
+                 gate: float = GATE, ess_threshold: float = 0.5, backend: str = "numba", **solver):
+        super().__init__(model, every_s=every_s, x0=x0, calibrated_sd=calibrated_sd, **solver)
+        if not gate >= 0.0:
+            raise InputError(f"refit-rbpf: gate expected a squared distance >= 0, got {gate}")
+        self.gate = float(gate)
+        self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
+        self._rbpf = RBPF(model, n_particles, seed=seed, x0=x0, ess_threshold=ess_threshold,
+                          backend=backend, calibrated_sd=False)
+        self.n_resets = 0             # diagnostic: re-anchorings so far
+
+    @property
+    def n_particles(self) -> int:
+        return self._rbpf.N
+
+    def _answer(self, z, time) -> Estimate:
+        est, due = self._core._receive(z, time)
+        er = self._rbpf.step(z, time)
+        mean, cov, minor = er.mean, er.cov, er.minor_mode
+        if due:
+            fm, fc, fminor = self._solve()
+            if split_distance(er.mean, er.cov, fm, fc) > self.gate:
+                self._rbpf.reanchor(fm, fc)
+                mean, cov, minor = fm, fc, fminor
+                self.n_resets += 1
+        return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), ess=er.ess,
+                        resampled=er.resampled, loglik=er.loglik, n_missing=est.n_missing,
+                        collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=minor)

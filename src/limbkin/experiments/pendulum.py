@@ -96,9 +96,10 @@ def trial_data(folder, test, trial, config):
 
 
 PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
-NEW_METHODS = ("rbpf+fitted", "refit-filter+fitted", "rbpf-smoother+fitted", "map-smoother+fitted",
-               "lag-smoother+fitted", "rbpf+posture", "refit-filter+posture", "rbpf-smoother+posture",
-               "map-smoother+posture", "lag-smoother+posture")
+NEW_METHODS = ("rbpf+fitted", "refit-filter+fitted", "refit-rbpf+fitted", "rbpf-smoother+fitted",
+               "map-smoother+fitted", "lag-smoother+fitted", "rbpf+posture", "refit-filter+posture",
+               "refit-rbpf+posture", "rbpf-smoother+posture", "map-smoother+posture",
+               "lag-smoother+posture")
 
 
 def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("DA", "IAG", "IA"),
