@@ -25,13 +25,24 @@ from test_rbpf import split_runs
 from test_smoothing import loose_box
 
 
+LINEAR_SOLVER = dict(every_s=0.5, window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
+REFIT_FILTERS = {"refit-filter": lambda m: RefitFilter(m, **LINEAR_SOLVER),
+                 # without regimes every particle of the RBPF is the same Kalman filter, and
+                 # so is the solve's newest sample: re-anchored at every solve or never
+                 "refit-rbpf, gate 0": lambda m: RefitRBPF(m, 16, gate=0.0, **LINEAR_SOLVER),
+                 "refit-rbpf, gate inf": lambda m: RefitRBPF(m, 16, gate=np.inf, **LINEAR_SOLVER)}
+
+
+@pytest.mark.parametrize("which", REFIT_FILTERS)
 @pytest.mark.parametrize("seed, kappa", [(0, (0.0, 0.0)), (1, (0.0, 0.0)), (1, KAPPA)])
-def test_refit_filter_on_a_linear_model_is_the_kalman_filter(seed, kappa):
+def test_refit_filters_on_a_linear_model_are_the_kalman_filter(seed, kappa, which):
     m = loose_box(gyro_model(kappa))
     t, Z = simulate_linear(m, seed, 120)
-    f = RefitFilter(m, every_s=0.5, window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
+    f = REFIT_FILTERS[which](m)
     res = filter(f, t, Z)
     assert f.n_solves == 4                   # solves at 0.5, 1, 1.5 and 2 s; bridges between
+    if which.endswith("inf"):
+        assert f.n_resets == 0
     mk, Pk, _ = textbook_kalman(m, Z)
     d = res.mean - mk
     d[:, [0, 3]] = wrap_angle(d[:, [0, 3]])
@@ -119,23 +130,6 @@ def test_refit_filter_options_and_bad_settings():
     check_rejects_bad_samples(RefitFilter(model).step, model.n_obs)
 
 
-@pytest.mark.parametrize("gate", [0.0, np.inf])
-def test_refit_rbpf_on_a_linear_model_is_the_kalman_filter(gate):
-    """Without regimes every particle of the RBPF is the same Kalman filter, and so is the
-    solve's newest sample: re-anchored at every solve (gate 0) or never (gate inf), the
-    answers are the Kalman filter's."""
-    m = loose_box(gyro_model(KAPPA))
-    t, Z = simulate_linear(m, 1, 120)
-    f = RefitRBPF(m, 16, every_s=0.5, window_s=10.0, x0=X0, iterations=40, warm_iterations=40, gate=gate)
-    res = filter(f, t, Z)
-    assert f.n_solves == 4 and (f.n_resets == 0 if gate == np.inf else True)
-    mk, Pk, _ = textbook_kalman(m, Z)
-    d = res.mean - mk
-    d[:, [0, 3]] = wrap_angle(d[:, [0, 3]])
-    np.testing.assert_allclose(d, 0.0, atol=1e-6)
-    np.testing.assert_allclose(res.cov, Pk, rtol=1e-5, atol=1e-10)
-
-
 def test_refit_rbpf_is_the_rbpf_gated_by_the_solves():
     """Gate inf: never re-anchored, the answers are the RBPF's own, bit for bit (same seed).
     Gate 0: re-anchored at every solve, whose samples are then answered as the refit
@@ -192,6 +186,37 @@ def test_refit_rbpf_by_name_options_and_bad_settings():
     assert split_distance(a, np.zeros((6, 6)), b, np.zeros((6, 6))) == np.inf
 
 
+def check_beats_c_erpf(runs, meth, motion):
+    """``meth`` beats C-ERPF on both angles by more than the larger seed-to-seed spread."""
+    s, b = runs[meth][0], runs["c-erpf"][0]
+    spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
+    assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (meth, motion, s.mean(0), b.mean(0))
+
+
+def check_bands(runs, meth, motion, factors):
+    """The calibrated bands of both angles: on reaching motion, +-1 sd and +-2 sd closer to
+    nominal than the raw sd (``factors``: the sd factors of the angles, (2,)); otherwise
+    within 55-85 % / 85-99 % pooled over the runs (the issue's 60-80 % / 90-98 % widened for
+    a few correlated runs)."""
+    r = runs[meth][2]
+    if motion == "reaching":
+        for k, nominal in ((1, 0.683), (2, 0.954)):
+            cal, raw = np.mean(r <= k, axis=0), np.mean(r * factors <= k, axis=0)
+            assert np.all(np.abs(cal - nominal) < np.abs(raw - nominal)), (meth, motion, k, cal, raw)
+    else:
+        c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
+        assert np.all((c1 >= 0.55) & (c1 <= 0.85)), (meth, motion, c1)
+        assert np.all((c2 >= 0.85) & (c2 <= 0.99)), (meth, motion, c2)
+
+
+def check_paired_gain(runs, worse, better):
+    """``better`` beats ``worse`` on both angles, on the same recordings, by more than twice
+    the standard error of the paired differences."""
+    d = runs[worse][0] - runs[better][0]
+    se = d.std(axis=0, ddof=1) / np.sqrt(len(d))
+    assert np.all(d.mean(axis=0) > 2 * se), (worse, better, d.mean(0), se)
+
+
 REVERTING = "refit-filter+human-reverting"
 
 
@@ -208,22 +233,10 @@ def check_velocity_reversion(runs, motion):
     correlated runs); on reaching motion they bring both bands closer to nominal than the raw
     sd, and the +-2 sd band is short (these runs: 85 %; README: 87 % over the 10 evaluation
     runs), not asserted."""
-    s, _, r = runs[REVERTING]
-    b = runs["c-erpf"][0]
-    spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
-    assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (motion, s.mean(0), b.mean(0))
-    if motion == "reaching":
-        f = HUMAN_REVERTING.sd_scale_for("refit-filter")[[0, 3]]
-        for k, nominal in ((1, 0.683), (2, 0.954)):
-            cal, raw = np.mean(r <= k, axis=0), np.mean(r * f <= k, axis=0)
-            assert np.all(np.abs(cal - nominal) < np.abs(raw - nominal)), (motion, k, cal, raw)
-    else:
-        d = runs["refit-filter"][0] - s
-        se = d.std(axis=0, ddof=1) / np.sqrt(len(d))
-        assert np.all(d.mean(axis=0) > 2 * se), (motion, d.mean(0), se)
-        c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
-        assert np.all((c1 >= 0.55) & (c1 <= 0.85)), (motion, c1)
-        assert np.all((c2 >= 0.85) & (c2 <= 0.99)), (motion, c2)
+    check_beats_c_erpf(runs, REVERTING, motion)
+    check_bands(runs, REVERTING, motion, HUMAN_REVERTING.sd_scale_for("refit-filter")[[0, 3]])
+    if motion == "sinusoidal":
+        check_paired_gain(runs, "refit-filter", REVERTING)
 
 
 @pytest.mark.slow
@@ -242,27 +255,14 @@ def test_refit_filter_beats_c_erpf_and_rbpf_on_arm_motion():
     those three; this one failed there by 0.014 with phi2 0.029 against 0.316).
     Reaching's +-2 sd bands are short of that (these runs: 77 %; README: 84 % over the 10
     evaluation runs, the misses come in episodes of a wrong split) and are not asserted."""
-    f = HUMAN.sd_scale_for("refit-filter")[[0, 3]]
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23, 24, 25))):
         methods = (("c-erpf", "refit-filter", REVERTING) + (("rbpf",) if motion == "sinusoidal" else ()))
         runs = split_runs(methods, seeds, motion, 30.0)
         check_velocity_reversion(runs, motion)
-        s, rates, r = runs["refit-filter"]
-        b = runs["c-erpf"][0]
-        spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
-        assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (motion, s.mean(0), b.mean(0))
-        if "rbpf" in runs:      # paired on the same recordings: more than 2 SE of the differences
-            d = runs["rbpf"][0] - s
-            se = d.std(axis=0, ddof=1) / np.sqrt(len(d))
-            assert np.all(d.mean(axis=0) > 2 * se), (d.mean(0), se)
-        if motion == "reaching":
-            for k, nominal in ((1, 0.683), (2, 0.954)):
-                cal, raw = np.mean(r <= k, axis=0), np.mean(r * f <= k, axis=0)
-                assert np.all(np.abs(cal - nominal) < np.abs(raw - nominal)), (motion, k, cal, raw)
-        else:
-            c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
-            assert np.all((c1 >= 0.55) & (c1 <= 0.85)), c1
-            assert np.all((c2 >= 0.85) & (c2 <= 0.99)), c2
+        check_beats_c_erpf(runs, "refit-filter", motion)
+        if "rbpf" in runs:
+            check_paired_gain(runs, "rbpf", "refit-filter")
+        check_bands(runs, "refit-filter", motion, HUMAN.sd_scale_for("refit-filter")[[0, 3]])
 
 
 @pytest.mark.slow
@@ -283,17 +283,7 @@ def test_refit_rbpf_beats_c_erpf_on_arm_motion():
     paired gain was 0.030 / 0.027 with standard errors 0.018 / 0.016 (20 s runs) and 0.032 /
     0.028 with 0.020 / 0.016 (30 s runs)."""
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23, 24, 25))):
-        runs = split_runs(("c-erpf", "refit-rbpf+human-reverting"), seeds, motion, 30.0)
-        s, _, r = runs["refit-rbpf+human-reverting"]
-        b = runs["c-erpf"][0]
-        spread = np.maximum(b.std(axis=0, ddof=1), s.std(axis=0, ddof=1))
-        assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (motion, s.mean(0), b.mean(0))
-        if motion == "reaching":
-            f = HUMAN_REVERTING.sd_scale_for("refit-rbpf")[[0, 3]]
-            for k, nominal in ((1, 0.683), (2, 0.954)):
-                cal, raw = np.mean(r <= k, axis=0), np.mean(r * f <= k, axis=0)
-                assert np.all(np.abs(cal - nominal) < np.abs(raw - nominal)), (motion, k, cal, raw)
-        else:
-            c1, c2 = np.mean(r <= 1, axis=0), np.mean(r <= 2, axis=0)
-            assert np.all((c1 >= 0.55) & (c1 <= 0.85)), (motion, c1)
-            assert np.all((c2 >= 0.85) & (c2 <= 0.99)), (motion, c2)
+        meth = "refit-rbpf+human-reverting"
+        runs = split_runs(("c-erpf", meth), seeds, motion, 30.0)
+        check_beats_c_erpf(runs, meth, motion)
+        check_bands(runs, meth, motion, HUMAN_REVERTING.sd_scale_for("refit-rbpf")[[0, 3]])
