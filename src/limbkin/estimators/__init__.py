@@ -49,14 +49,15 @@ from .results import Estimate, FilterResult
 from .rbpf import RBPF, RBPFSmoother
 from .mapsmoother import MAPSmoother
 from .fixedlag import FixedLagSmoother
-from .refit import RefitFilter, RefitRBPF
+from .refit import RBPF_PARTICLES, RefitFilter, RefitRBPF
 
 ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf", "refit-filter",
                   "refit-rbpf")
 OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
 #: answers a fixed time late, as the data stream in (bounded memory: no windows needed)
 LAGGED_METHODS = ("lag-smoother",)
-DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024, "refit-rbpf": 512}
+DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024,
+                     "refit-rbpf": RBPF_PARTICLES}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother",

@@ -215,7 +215,6 @@ class RefitRBPF(RefitFilter):
         if not gate >= 0.0:
             raise InputError(f"refit-rbpf: gate expected a squared distance >= 0, got {gate}")
         self.gate = float(gate)
-        self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
         self._rbpf = RBPF(model, n_particles, seed=seed, x0=x0, ess_threshold=ess_threshold,
                           backend=backend, calibrated_sd=False)
         self.n_resets = 0             # diagnostic: re-anchorings so far
@@ -225,7 +224,7 @@ class RefitRBPF(RefitFilter):
         return self._rbpf.N
 
     def _answer(self, z, time) -> Estimate:
-        est, due = self._core._receive(z, time)
+        _, due = self._core._receive(z, time)     # the solves' bridge: their warm start only
         er = self._rbpf.step(z, time)
         mean, cov, minor = er.mean, er.cov, er.minor_mode
         if due:
@@ -235,5 +234,5 @@ class RefitRBPF(RefitFilter):
                 mean, cov, minor = fm, fc, fminor
                 self.n_resets += 1
         return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), ess=er.ess,
-                        resampled=er.resampled, loglik=er.loglik, n_missing=est.n_missing,
+                        resampled=er.resampled, loglik=er.loglik, n_missing=er.n_missing,
                         collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=minor)

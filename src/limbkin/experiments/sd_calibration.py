@@ -54,8 +54,7 @@ from ..simulate import MOTION_KINDS, simulate
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
 METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal"),
-                  "refit-rbpf": ("reaching", "sinusoidal"),
-                  "refit-filter": ("reaching", "sinusoidal")}
+                  "refit-filter": ("reaching", "sinusoidal"), "refit-rbpf": ("reaching", "sinusoidal")}
 #: the training seeds of a method, where not TRAINING_SEEDS (module doc)
 METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012)), "refit-filter": tuple(range(1000, 1012)),
                 "refit-rbpf": tuple(range(1000, 1012))}
