@@ -98,7 +98,7 @@ def test_sd_calibration_fitted_on_one_recording_holds_on_another():
 
 def test_human_sd_factors_are_fitted_on_each_methods_own_training_runs(monkeypatch):
     """fit_human_sd_scale trains each method on its own motions (METHOD_MOTIONS) and seeds
-    (METHOD_SEEDS: lag-smoother, refit-filter and refit-rbpf on 1000-1011, the others on TRAINING_SEEDS), one recording
+    (METHOD_SEEDS: lag-smoother and the refit methods on 1000-1011, the others on TRAINING_SEEDS), one recording
     per (motion, seed) simulated with that seed and run with it; ``seeds`` given overrides
     the seeds of every method.  calibrate_sd is replaced by a recorder (the fit itself is
     tested above), so this checks which runs each method's factors come from."""
@@ -123,7 +123,7 @@ def test_human_sd_factors_are_fitted_on_each_methods_own_training_runs(monkeypat
     got = {m[0]: s for m, s in calls}
     assert set(got) == set(sc.SD_SCALE_METHODS)
     assert got["lag-smoother"] == [s for _ in ("reaching", "sinusoidal") for s in range(1000, 1012)]
-    assert got["refit-filter"] == got["lag-smoother"] == got["refit-rbpf"]
+    assert got["refit-filter"] == got["lag-smoother"] == got["refit-rbpf"] == got["refit-pool"]
     assert got["map-smoother"] == [s for _ in ("reaching", "sinusoidal") for s in (1000, 1001, 1002, 1003)]
     assert got["rbpf"] == [s for _ in sc.MOTION_KINDS for s in (1000, 1001, 1002, 1003)]
     assert len(sims) == len(set(sims))            # each recording simulated once

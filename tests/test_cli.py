@@ -101,7 +101,8 @@ def test_bench_prints_the_figures():
     p = run("bench", "--quick")
     assert p.returncode == 0, p.stderr
     for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF",
-                "lag-smoother", "refit-filter", "wearers per core", "roofline", "multiply-adds/s"):
+                "lag-smoother", "refit-filter", "refit-pool", "x refit-filter's", "wearers per core", "roofline",
+                "multiply-adds/s"):
         assert key in p.stdout
 
 
@@ -296,6 +297,13 @@ def test_the_velocity_reverting_transition_from_the_command_line(tmp_path):
     np.testing.assert_allclose(read_states(est)[1], estimate(
         "refit-rbpf", with_regimes(sensors, HUMAN_REVERTING), time, Z, n_particles=32, seed=5).mean, atol=1e-5)
     assert "p_regime0_upper" in est.read_text().splitlines()[0]
+    # refit-pool likewise (its answers differ from refit-rbpf's: the pool with refit-filter's)
+    rb = read_states(est)[1]
+    assert main(["estimate", str(rec), "--method", "refit-pool", "--transition", "human-reverting",
+                 "--particles", "32", "--seed", "5", "-o", str(est)]) == 0
+    np.testing.assert_allclose(read_states(est)[1], estimate(
+        "refit-pool", with_regimes(sensors, HUMAN_REVERTING), time, Z, n_particles=32, seed=5).mean, atol=1e-5)
+    assert np.max(np.abs(read_states(est)[1] - rb)) > 1e-4
     p = run("estimate", rec, "--method", "c-erpf", "--transition", "human-reverting", "--particles", "64",
             "-o", est)
     assert p.returncode == 2 and "c-erpf: " in p.stderr and "kappa" in p.stderr and "Traceback" not in p.stderr

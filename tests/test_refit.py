@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from limbkin.errors import InputError
-from limbkin.estimators import RBPF, FixedLagSmoother, RefitFilter, RefitRBPF, estimate, filter, make_filter
-from limbkin.estimators.refit import split_distance
+from limbkin.estimators import (RBPF, FixedLagSmoother, RefitFilter, RefitPool, RefitRBPF, estimate, filter,
+                                 make_filter)
+from limbkin.estimators.refit import pool_moments, split_distance
 from limbkin.model import LimbModel, Posture, with_posture, with_regimes
 from limbkin.model.kinematics import wrap_angle
 from limbkin.model.regimes import HUMAN, HUMAN_REVERTING
@@ -30,7 +31,9 @@ REFIT_FILTERS = {"refit-filter": lambda m: RefitFilter(m, **LINEAR_SOLVER),
                  # without regimes every particle of the RBPF is the same Kalman filter, and
                  # so is the solve's newest sample: re-anchored at every solve or never
                  "refit-rbpf, gate 0": lambda m: RefitRBPF(m, 16, gate=0.0, **LINEAR_SOLVER),
-                 "refit-rbpf, gate inf": lambda m: RefitRBPF(m, 16, gate=np.inf, **LINEAR_SOLVER)}
+                 "refit-rbpf, gate inf": lambda m: RefitRBPF(m, 16, gate=np.inf, **LINEAR_SOLVER),
+                 # the pool of two answers that are both the Kalman filter's
+                 "refit-pool": lambda m: RefitPool(m, 16, **LINEAR_SOLVER)}
 
 
 @pytest.mark.parametrize("which", REFIT_FILTERS)
@@ -62,10 +65,11 @@ def test_refit_filter_with_posture_is_the_kalman_filter_with_the_prior_rows():
     mk, Pk, _ = textbook_kalman(m, Z, posture_rows(MU, SD))
     np.testing.assert_allclose(res.mean, mk, atol=1e-6)
     np.testing.assert_allclose(res.cov, Pk, rtol=1e-5, atol=1e-10)
-    # refit-rbpf: its RBPF takes the prior as its second update too, never re-anchored or always
-    for gate in (np.inf, 0.0):
-        g = filter(RefitRBPF(m, 8, every_s=0.1, window_s=10.0, x0=X0, iterations=40,
-                             warm_iterations=40, gate=gate), t, Z)
+    # refit-rbpf: its RBPF takes the prior as its second update too, never re-anchored or
+    # always; refit-pool: the pool of the two
+    for cls, gate in ((RefitRBPF, np.inf), (RefitRBPF, 0.0), (RefitPool, 2.0)):
+        g = filter(cls(m, 8, every_s=0.1, window_s=10.0, x0=X0, iterations=40,
+                       warm_iterations=40, gate=gate), t, Z)
         np.testing.assert_allclose(g.mean, mk, atol=1e-6)
         np.testing.assert_allclose(g.cov, Pk, rtol=1e-5, atol=1e-10)
 
@@ -186,6 +190,79 @@ def test_refit_rbpf_by_name_options_and_bad_settings():
     assert split_distance(a, np.zeros((6, 6)), b, np.zeros((6, 6))) == np.inf
 
 
+def test_pool_moments_are_the_moments_of_the_equal_weight_mixture():
+    """Against the textbook mixture moments, with the angles across +-pi, and against a
+    Monte Carlo sample of the mixture (200 000 draws, tolerance 5 standard errors)."""
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(6, 6))
+    Pa, Pb = 0.01 * (A @ A.T + np.eye(6)), 0.02 * np.eye(6)
+    ma, mb = rng.normal(size=6), rng.normal(size=6)
+    ma[0], mb[0] = np.pi - 0.1, -np.pi + 0.1            # 0.2 rad apart across the cut
+    ma[3], mb[3] = 0.3, 0.1
+    mean, cov, minor = pool_moments(ma, Pa, 0.1, mb, Pb, 0.3)
+    d = ma - mb
+    d[0] = -0.2
+    assert mean[0] == pytest.approx(np.pi) or mean[0] == pytest.approx(-np.pi)
+    np.testing.assert_allclose(mean[1:], (ma[1:] + mb[1:]) / 2, atol=1e-15)
+    np.testing.assert_allclose(cov, (Pa + Pb) / 2 + np.outer(d, d) / 4, atol=1e-15)
+    assert minor == pytest.approx(0.2)               # the two answers' mean: one split
+    # Monte Carlo: draw the mixture with mb's angle unwrapped next to ma's
+    n = 200_000
+    pick = rng.random(n) < 0.5
+    mb_near = mb.copy()
+    mb_near[0] = ma[0] - d[0]
+    x = np.where(pick[:, None], rng.multivariate_normal(ma, Pa, n), rng.multivariate_normal(mb_near, Pb, n))
+    xm = x.mean(axis=0)
+    se = x.std(axis=0) / np.sqrt(n)
+    got = mean.copy()
+    got[0] = wrap_angle(got[0] - xm[0]) + xm[0]
+    assert np.all(np.abs(got - xm) < 5 * se)
+    emp = np.cov(x.T)
+    se_cov = np.sqrt((np.diag(emp)[:, None] * np.diag(emp)[None, :] + emp ** 2) / n)
+    assert np.all(np.abs(cov - emp) < 5 * se_cov)
+    # two answers further apart than the gap: two splits, half the mass each
+    far = mb.copy()
+    far[0] = ma[0] - 1.0
+    assert pool_moments(ma, Pa, 0.0, far, Pb, 0.0)[2] == 0.5
+
+
+def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
+    """At every sample the pool of the refit filter's answer and refit-rbpf's (same seed,
+    the same solves) as three separate runs give them: mean, covariance, and the predictive
+    log-likelihood of the equal-weight mixture of the two filters' predictive densities;
+    the RBPF's regime probabilities; its bands at least as wide as the narrower answer's."""
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
+    rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=4, motion="sinusoidal")
+    kw = dict(every_s=0.5, window_s=4.0, x0=rec.truth[0], calibrated_sd=False)
+    pool = RefitPool(model, 64, seed=3, **kw)
+    res = filter(pool, rec.time, rec.Z)
+    rb = filter(RefitRBPF(model, 64, seed=3, **kw), rec.time, rec.Z)
+    rf = filter(RefitFilter(model, **kw), rec.time, rec.Z)
+    assert 0 < pool.n_resets < pool.n_solves == 11
+    d = rb.mean - rf.mean
+    d[:, [0, 3]] = wrap_angle(d[:, [0, 3]])
+    assert np.max(np.abs(d[:, 0])) > 1e-3          # the two answers differ somewhere
+    want = rf.mean + d / 2
+    want[:, [0, 3]] = wrap_angle(want[:, [0, 3]])
+    np.testing.assert_allclose(res.mean, want, atol=1e-12)
+    np.testing.assert_allclose(res.cov, (rb.cov + rf.cov) / 2 + np.einsum("ti,tj->tij", d, d) / 4,
+                               atol=1e-12)
+    np.testing.assert_allclose(res.loglik_increments, np.log((np.exp(rb.loglik_increments)
+                                                               + np.exp(rf.loglik_increments)) / 2),
+                               rtol=1e-10)
+    np.testing.assert_array_equal(res.regime_probs, rb.regime_probs)
+    assert np.all(res.sd >= np.minimum(rb.sd, rf.sd) - 1e-12)
+    # by name, with its own sd factors; causal and repeatable like refit-rbpf
+    f = make_filter("refit-pool", model, every_s=1.0, ess_threshold=0.3)
+    assert isinstance(f, RefitPool) and f.n_particles == 512 and f.every_s == 1.0
+    np.testing.assert_array_equal(f.sd_scale, HUMAN_REVERTING.sd_scale_for("refit-pool"))
+    assert not np.allclose(f.sd_scale, RefitRBPF(model).sd_scale)
+    cut = 163
+    part = filter(RefitPool(model, 64, seed=3, **kw), rec.time[:cut], rec.Z[:cut])
+    np.testing.assert_array_equal(part.mean, res.mean[:cut])
+    check_rejects_bad_samples(RefitPool(model, 16).step, model.n_obs)
+
+
 def check_beats_c_erpf(runs, meth, motion):
     """``meth`` beats C-ERPF on both angles by more than the larger seed-to-seed spread."""
     s, b = runs[meth][0], runs["c-erpf"][0]
@@ -193,13 +270,13 @@ def check_beats_c_erpf(runs, meth, motion):
     assert np.all(s.mean(axis=0) + spread < b.mean(axis=0)), (meth, motion, s.mean(0), b.mean(0))
 
 
-def check_bands(runs, meth, motion, factors):
-    """The calibrated bands of both angles: on reaching motion, +-1 sd and +-2 sd closer to
-    nominal than the raw sd (``factors``: the sd factors of the angles, (2,)); otherwise
-    within 55-85 % / 85-99 % pooled over the runs (the issue's 60-80 % / 90-98 % widened for
-    a few correlated runs)."""
+def check_bands(runs, meth, motion, factors, ranges_on_reaching=False):
+    """The calibrated bands of both angles: on reaching motion (unless
+    ``ranges_on_reaching``), +-1 sd and +-2 sd closer to nominal than the raw sd
+    (``factors``: the sd factors of the angles, (2,)); otherwise within 55-85 % / 85-99 %
+    pooled over the runs (the issue's 60-80 % / 90-98 % widened for a few correlated runs)."""
     r = runs[meth][2]
-    if motion == "reaching":
+    if motion == "reaching" and not ranges_on_reaching:
         for k, nominal in ((1, 0.683), (2, 0.954)):
             cal, raw = np.mean(r <= k, axis=0), np.mean(r * factors <= k, axis=0)
             assert np.all(np.abs(cal - nominal) < np.abs(raw - nominal)), (meth, motion, k, cal, raw)
@@ -266,7 +343,7 @@ def test_refit_filter_beats_c_erpf_and_rbpf_on_arm_motion():
 
 
 @pytest.mark.slow
-def test_refit_rbpf_beats_c_erpf_on_arm_motion():
+def test_refit_rbpf_and_refit_pool_beat_c_erpf_on_arm_motion():
     """I2A, fixed seeds, 30 s, ``human-reverting``: answered at once, ``refit-rbpf`` beats
     the paper's C-ERPF on both angles by more than the seed-to-seed spread on reaching and
     sinusoidal motion.  Its sd factors (fitted on training seeds 1000-1011) bring the pooled bands of both angles within
@@ -281,9 +358,16 @@ def test_refit_rbpf_beats_c_erpf_on_arm_motion():
     twice the standard error of the paired differences and failed: on these seeds the RBPF
     settled wrong on two of the five only (the other three 0.001-0.005 for both), and the
     paired gain was 0.030 / 0.027 with standard errors 0.018 / 0.016 (20 s runs) and 0.032 /
-    0.028 with 0.020 / 0.016 (30 s runs)."""
+    0.028 with 0.020 / 0.016 (30 s runs).
+
+    ``refit-pool`` (the pool of refit-filter's and refit-rbpf's answers), on the same
+    recordings: beats C-ERPF the same way, and its bands (factors fitted on training seeds
+    1000-1011) hold both angles within 55-85 % / 85-99 % on both motions -- the ranges
+    refit-rbpf is not held to on reaching."""
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23, 24, 25))):
-        meth = "refit-rbpf+human-reverting"
-        runs = split_runs(("c-erpf", meth), seeds, motion, 30.0)
+        meth, pool = "refit-rbpf+human-reverting", "refit-pool+human-reverting"
+        runs = split_runs(("c-erpf", meth, pool), seeds, motion, 30.0)
         check_beats_c_erpf(runs, meth, motion)
         check_bands(runs, meth, motion, HUMAN_REVERTING.sd_scale_for("refit-rbpf")[[0, 3]])
+        check_beats_c_erpf(runs, pool, motion)
+        check_bands(runs, pool, motion, None, ranges_on_reaching=True)

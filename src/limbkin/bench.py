@@ -13,9 +13,10 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
 3. the online step at 3000 particles: median and 99th percentile of the time to feed one
    sample;
 4. EKF samples per second, the RBPF's step, and the computing per second of data of
-   ``lag-smoother`` and ``refit-filter`` (:func:`streaming_seconds`: how many wearers one
-   core follows with them), with the refit filter's time per sample (a sample that runs
-   a fit takes far longer than the others);
+   ``lag-smoother``, ``refit-filter`` and ``refit-pool`` (:func:`streaming_seconds`: how
+   many wearers one core follows with them; ``refit-pool`` also as a ratio to
+   ``refit-filter``'s in the same run), with the refit filters' time per sample (a sample
+   that runs a fit takes far longer than the others);
 5. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
    the time C-ERPF's per-particle propagation takes (:func:`propagation_ns`) in units of
    that rate, and the arithmetic its generated loop asks for
@@ -217,20 +218,22 @@ def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
 
 
 def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed: int = 1):
-    """``lag-smoother`` (I2A, human regimes, 2 s late) or ``refit-filter`` fed a simulated
+    """``lag-smoother`` (I2A, human regimes, 2 s late), ``refit-filter`` or ``refit-pool`` (its
+    RBPF 512 particles; the same as ``refit-rbpf``'s computing) fed a simulated
     reaching recording sample by sample: the computing time of each second of data (the
     pushes or steps of its 50 samples, some of which run the fits), for the seconds after
     the 30 s window has filled (the steady cost), and for those before; and each sample's
     own time in the steady part (the refit filter's samples that run a fit take longest).
     Returns (steady, filling, per-sample steady) arrays."""
-    from .estimators import FixedLagSmoother, RefitFilter
+    from .estimators import FixedLagSmoother, RefitFilter, RefitPool
     from .model import with_regimes
     from .model.regimes import HUMAN
 
     sensors = LimbModel.preset("I2A")
     rec = simulate(sensors, duration, RATE, seed=seed, motion="reaching")
     model = with_regimes(sensors, HUMAN)
-    cls, verb = {"lag-smoother": (FixedLagSmoother, "push"), "refit-filter": (RefitFilter, "step")}[method]
+    cls, verb = {"lag-smoother": (FixedLagSmoother, "push"), "refit-filter": (RefitFilter, "step"),
+                 "refit-pool": (RefitPool, "step")}[method]
     feed = getattr(cls(model, x0=rec.truth[0]), verb)          # compiles the kernels
     for k in range(int(3 * RATE)):
         feed(rec.Z[k], rec.time[k])
@@ -295,12 +298,18 @@ def run(quick: bool = False, out=print):
     out(f"lag-smoother, human regimes, 2 s late: {med:.3f} s of computing per second of data "
         f"once its 30 s window has filled (median of {len(steady)} s, worst {steady.max():.3f} s; "
         f"{np.median(filling):.3f} s while filling), {1.0 / med:.1f} wearers per core")
-    rsteady, rfilling, each = streaming_seconds("refit-filter", 36.0 if quick else 90.0)
-    rmed = float(np.median(rsteady))
-    out(f"refit-filter, human regimes, each sample at once: {rmed:.3f} s of computing per second "
-        f"of data once its window has filled (worst {rsteady.max():.3f} s; {np.median(rfilling):.3f} s "
-        f"while filling), {1.0 / rmed:.1f} wearers per core; one sample: median "
-        f"{np.median(each) * 1e3:.2f} ms, a sample that runs the fit up to {each.max() * 1e3:.0f} ms")
+    refit, worst = {}, {}
+    for method in ("refit-filter", "refit-pool"):
+        steady_r, filling_r, each = streaming_seconds(method, 36.0 if quick else 90.0)
+        refit[method] = rmed = float(np.median(steady_r))
+        worst[method] = float(each.max())
+        ratio = ("" if method == "refit-filter"
+                 else f", {rmed / refit['refit-filter']:.2f}x refit-filter's")
+        out(f"{method}, human regimes, each sample at once: {rmed:.3f} s of computing per second "
+            f"of data once its window has filled (worst {steady_r.max():.3f} s; "
+            f"{np.median(filling_r):.3f} s while filling{ratio}), {1.0 / rmed:.1f} wearers per "
+            f"core; one sample: median {np.median(each) * 1e3:.2f} ms, a sample that runs the fit "
+            f"up to {each.max() * 1e3:.0f} ms")
     peak = vector_peak(reps=200 if quick else 1000)
     ns = propagation_ns(model, rec, reps=100 if quick else 500)
     roots = roots_ns(reps=200 if quick else 1000)
@@ -312,6 +321,7 @@ def run(quick: bool = False, out=print):
         f"(roots and reciprocals alone {roots:.1f} ns, the time of {roots * 1e-9 * peak:.0f})")
     return {"filters": rows, "wearers": w, "online_median_s": float(np.median(per)),
             "ekf_samples_per_s": len(res.time) / el, "rbpf_median_s": float(np.median(per_rb)),
-            "lag_smoother_s_per_s": med, "refit_filter_s_per_s": rmed,
-            "refit_filter_worst_sample_s": float(each.max()), "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
+            "lag_smoother_s_per_s": med, "refit_filter_s_per_s": refit["refit-filter"],
+            "refit_filter_worst_sample_s": worst["refit-filter"], "refit_pool_s_per_s": refit["refit-pool"],
+            "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
             "roots_ns": roots}

@@ -31,14 +31,17 @@ METHOD_HELP = ("ekf | c-ekf | erpf | c-erpf | bootstrap | rbpf (online filters; 
                "sample answered --lag seconds late; with --transition human) | refit-filter (online: "
                "a C-EKF re-anchored by those fits every --every seconds, each sample answered at once; "
                "with --transition human) | refit-rbpf (online: an RBPF, --particles default 512, "
-               "re-anchored by those fits where their split disagrees; with --transition human-reverting)")
+               "re-anchored by those fits where their split disagrees; with --transition human-reverting) | "
+               "refit-pool (online: the equal-weight pool of refit-filter's and refit-rbpf's answers "
+               "from one run, bands widened by their disagreement; with --transition human-reverting: "
+               "the one online method measured within every figure on reaching and sinusoidal motion)")
 MOTION_CHOICES = ("protocol", "reaching", "sinusoidal")
 TRANSITIONS = ("layout", "human", "human-reverting")
 TRANSITION_HELP = ("transition model: 'layout' (default: the layout's, the paper's Q for the presets) "
                    "or 'human' (hold / slow / moving regimes fitted to simulated arm motion; "
                    "what rbpf, rbpf-smoother and map-smoother are for) or 'human-reverting' "
                    "(human's regimes with velocity reversion: the best online figures, for "
-                   "refit-filter, lag-smoother --lag 0 and, on reaching-like motion, rbpf; "
+                   "refit-pool, refit-filter, lag-smoother --lag 0 and, on reaching-like motion, rbpf; "
                    "not for the particle filters)")
 
 
@@ -47,7 +50,7 @@ def _estimator_args(p, seed_help):
     p.add_argument("--layout", default="I2A", help="preset or layout .toml (default I2A)")
     p.add_argument("--method", default="c-erpf", help=METHOD_HELP)
     p.add_argument("--particles", type=_positive_int, default=None,
-                   help="particle count (default 3000; rbpf, rbpf-smoother, map-smoother 1024; refit-rbpf 512)")
+                   help="particle count (default 3000; rbpf, rbpf-smoother, map-smoother 1024; refit-rbpf, refit-pool 512)")
     p.add_argument("--transition", default="layout", choices=TRANSITIONS, help=TRANSITION_HELP)
     p.add_argument("--seed", type=int, default=0, help=seed_help)
     p.add_argument("--window", type=_nonnegative_float, default=None, metavar="SECONDS",
@@ -59,14 +62,14 @@ def _estimator_args(p, seed_help):
                    help="lag-smoother: answer each sample at least this many seconds late, at most "
                         "one second more (default 2; 0: within a second)")
     p.add_argument("--every", type=_positive_float, default=None, metavar="SECONDS",
-                   help="lag-smoother, refit-filter, refit-rbpf: seconds between the fits of the last 30 s "
-                        "(default 1, 0.5 and 0.5; fewer fits cost less and answer worse)")
+                   help="lag-smoother, refit-filter, refit-rbpf, refit-pool: seconds between the fits of the "
+                        "last 30 s (default 1 for lag-smoother, else 0.5; fewer fits cost less and answer worse)")
     p.add_argument("--regime-rounds", type=_nonnegative_int, default=None, metavar="N",
-                   help="map-smoother, lag-smoother, refit-filter, refit-rbpf with regimes: rounds of the regime refinement "
+                   help="map-smoother, lag-smoother and the refit methods with regimes: rounds of the regime refinement "
                         "(each step's own Q from the regimes' posterior; default 1, 0: off; "
                         "README, 'Methods in brief')")
     p.add_argument("--raw-sd", action="store_true",
-                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother, refit-filter, refit-rbpf: report the method's own sd, without the motion "
+                   help="rbpf, rbpf-smoother, map-smoother, lag-smoother and the refit methods: report the method's own sd, without the motion "
                         "model's sd calibration factors (see README, 'Honest bands')")
 
 
@@ -195,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--methods", help="Table 5 rows, comma-separated METHOD, METHOD+human (with "
                    "the human-motion transition) or METHOD+human-reverting; default: ekf, c-ekf, erpf, c-erpf, "
                    "rbpf+human, rbpf+human-reverting, refit-filter+human, refit-filter+human-reverting, "
-                   "rbpf-smoother+human, map-smoother+human, lag-smoother+human")
+                   "refit-rbpf+human-reverting, refit-pool+human-reverting, rbpf-smoother+human, "
+                   "map-smoother+human, lag-smoother+human")
     r.add_argument("--lag", type=_nonnegative_float, default=None, metavar="SECONDS",
                    help="the lag-smoother rows' delay (default 2; 0: within a second)")
     r.add_argument("--json", help="also write the full results to this JSON file")

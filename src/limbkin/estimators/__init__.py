@@ -28,6 +28,9 @@ filter     fit of the last 30 s; each sample answered at once
 refit-     online: an RBPF (512 particles) answers each sample; the same   beyond
 rbpf       fits every 0.5 s re-anchor it where their split disagrees
            (:class:`~limbkin.estimators.refit.RefitRBPF`)
+refit-     online: refit-filter's and refit-rbpf's answers, from one run,   beyond
+pool       pooled with equal weights; their spread widens the band
+           (:class:`~limbkin.estimators.refit.RefitPool`)
 ========== ============================================================== =============
 
 ``estimate(method, model, time, Z, ...)`` runs any of them over a recording: the online
@@ -37,7 +40,7 @@ filters through :func:`filter`, the offline ``rbpf-smoother`` through
 :meth:`~limbkin.estimators.fixedlag.FixedLagSmoother.smooth` (the answers as the stream
 would have given them, ``lag_s`` late).  Default particle counts: 3000 for the
 particle filters (the paper's), 1024 for the RBPF (each of its particles is a whole EKF),
-512 for ``refit-rbpf``'s RBPF.
+512 for the RBPF of ``refit-rbpf`` and ``refit-pool``.
 """
 from __future__ import annotations
 
@@ -49,19 +52,19 @@ from .results import Estimate, FilterResult
 from .rbpf import RBPF, RBPFSmoother
 from .mapsmoother import MAPSmoother
 from .fixedlag import FixedLagSmoother
-from .refit import RBPF_PARTICLES, RefitFilter, RefitRBPF
+from .refit import RBPF_PARTICLES, RefitFilter, RefitPool, RefitRBPF
 
 ONLINE_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf", "bootstrap", "rbpf", "refit-filter",
-                  "refit-rbpf")
+                  "refit-rbpf", "refit-pool")
 OFFLINE_METHODS = ("rbpf-smoother", "map-smoother")
 #: answers a fixed time late, as the data stream in (bounded memory: no windows needed)
 LAGGED_METHODS = ("lag-smoother",)
 DEFAULT_PARTICLES = {"rbpf": 1024, "rbpf-smoother": 1024, "map-smoother": 1024,
-                     "refit-rbpf": RBPF_PARTICLES}
+                     "refit-rbpf": RBPF_PARTICLES, "refit-pool": RBPF_PARTICLES}
 METHODS = ONLINE_METHODS + OFFLINE_METHODS + LAGGED_METHODS
 PARTICLE_METHODS = ("erpf", "c-erpf", "bootstrap")   # point-particle filters (kernels, options)
 POSTURE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother",
-                   "refit-filter", "refit-rbpf")   # use a posture prior
+                   "refit-filter", "refit-rbpf", "refit-pool")   # use a posture prior
 PARTICLE_OPTIONS = {"ess_threshold", "resampling_scheme", "bandwidth_scale", "kernel", "backend",
                     "threads", "calibrated_sd", "lag_s", "regime_rounds", "every_s"}
 
@@ -91,7 +94,7 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     only; Kalman filters have none of these parts and accept and ignore them, the RBPF uses
     only ``ess_threshold``, ``backend`` and ``calibrated_sd`` (apply the regime model's sd
     factors, default True), ``refit-filter`` only ``calibrated_sd``, ``regime_rounds`` and
-    ``every_s``, ``refit-rbpf`` those and ``ess_threshold`` and ``backend``, and the point-particle filters ignore ``calibrated_sd``, so one
+    ``every_s``, ``refit-rbpf`` and ``refit-pool`` those and ``ess_threshold`` and ``backend``, and the point-particle filters ignore ``calibrated_sd``, so one
     call serves every method.  Unknown option names are an error
     for every method.  ``n_particles``: None for the method's default (see above).
     """
@@ -107,10 +110,11 @@ def make_filter(method: str, model, *, n_particles: int | None = None, seed: int
     if key == "refit-filter":
         return RefitFilter(model, x0=x0, **_given(particle_options, ("calibrated_sd", "regime_rounds",
                                                                       "every_s")))
-    if key == "refit-rbpf":
-        return RefitRBPF(model, n_particles, seed=seed, x0=x0,
-                         **_given(particle_options, ("calibrated_sd", "regime_rounds", "every_s",
-                                                     "ess_threshold", "backend")))
+    if key in ("refit-rbpf", "refit-pool"):
+        cls = RefitRBPF if key == "refit-rbpf" else RefitPool
+        return cls(model, n_particles, seed=seed, x0=x0,
+                   **_given(particle_options, ("calibrated_sd", "regime_rounds", "every_s",
+                                               "ess_threshold", "backend")))
     if key == "ekf":
         return EKF(model, x0=x0, seed=seed)
     if key == "c-ekf":
@@ -172,6 +176,6 @@ def estimate(method: str, model, time, Z, *, n_particles: int | None = None, see
 
 
 __all__ = ["METHODS", "ONLINE_METHODS", "OFFLINE_METHODS", "LAGGED_METHODS", "POSTURE_METHODS", "estimate",
-           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother", "RefitFilter", "RefitRBPF",
+           "RBPF", "RBPFSmoother", "MAPSmoother", "FixedLagSmoother", "RefitFilter", "RefitRBPF", "RefitPool",
            "PARTICLE_METHODS", "make_filter", "filter", "OnlineFilter", "EKF", "CEKF",
            "ParticleFilter", "CERPF", "ERPF", "Bootstrap", "Estimate", "FilterResult"]

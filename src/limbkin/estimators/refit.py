@@ -1,5 +1,6 @@
 """Refit filters: every sample answered at once, by a C-EKF (``refit-filter``) or an RBPF
-(``refit-rbpf``) re-anchored by frequent MAP fits.
+(``refit-rbpf``) re-anchored by frequent MAP fits, or by the pool of the two
+(``refit-pool``).
 
 The online form of :mod:`limbkin.estimators.fixedlag` (``refit-filter``).  Each sample
 is answered as it arrives, from the data up to it (strictly causal, zero delay):
@@ -71,6 +72,10 @@ time.  On the RepoIMU pendulum with the posture prior (``limbkin pendulum``): IA
 answers by an RBPF's, which the solves re-anchor only where their split disagrees with it:
 on reaching-like motion the RBPF's regimes keep the split still through holds, and on slow
 continuous motion the solves pull it out of the wrong splits it settles into (class doc).
+``refit-pool`` (:class:`RefitPool`) reports the equal-weight pool of the two answers, both
+computed by one run of refit-rbpf: the only online method measured within every figure of
+the goal on both reaching and sinusoidal motion (README, "Online"; evaluation seeds 0-9,
+``human-reverting``: phi1 0.068 / 0.079, bands 64 / 91 % and 68 / 93 %).
 
 Cost: the fixed-lag smoother's solve 1 / ``every_s`` times a second, plus one C-EKF step per
 sample: 1.9 times ``lag-smoother``'s computing per second of data (``limbkin bench``, one
@@ -223,16 +228,88 @@ class RefitRBPF(RefitFilter):
     def n_particles(self) -> int:
         return self._rbpf.N
 
-    def _answer(self, z, time) -> Estimate:
-        _, due = self._core._receive(z, time)     # the solves' bridge: their warm start only
+    def _both(self, z, time):
+        """One sample through both filters: (the RBPF's Estimate, the RBPF side's answer
+        (mean, cov, minor) -- the solve's where it re-anchored --, the solves' side (mean,
+        cov, minor, loglik): refit-filter's answer, the bridge's or the solve's)."""
+        eb, due = self._core._receive(z, time)     # the solves' bridge: their warm start
         er = self._rbpf.step(z, time)
-        mean, cov, minor = er.mean, er.cov, er.minor_mode
+        rside = (er.mean, er.cov, er.minor_mode)
+        fside = (eb.mean, eb.cov, self._minor, eb.loglik)
         if due:
-            fm, fc, fminor = self._solve()
+            fm, fc, self._minor = self._solve()
+            fside = (fm, fc, self._minor, eb.loglik)
             if split_distance(er.mean, er.cov, fm, fc) > self.gate:
                 self._rbpf.reanchor(fm, fc)
-                mean, cov, minor = fm, fc, fminor
+                rside = (fm, fc, self._minor)
                 self.n_resets += 1
+        return er, rside, fside
+
+    def _answer(self, z, time) -> Estimate:
+        er, (mean, cov, minor), _ = self._both(z, time)
         return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), ess=er.ess,
                         resampled=er.resampled, loglik=er.loglik, n_missing=er.n_missing,
+                        collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=minor)
+
+
+def pool_moments(mean_a, cov_a, minor_a, mean_b, cov_b, minor_b):
+    """The equal-weight pool (linear opinion pool) of two estimates of one sample:
+    mean = (m_a + m_b) / 2 and cov = (P_a + P_b) / 2 + d d^T / 4 with d = m_a - m_b (its
+    angles wrapped to ]-pi, pi], so the pool of two angles near +-pi lies near +-pi), i.e.
+    :func:`~limbkin.estimators.rbpf.mixture_moments` of the two with weights 1/2 -- the
+    spread between the two answers is part of the band.  ``minor``: the larger of the two
+    answers' mean minor-mode mass and the pool's own (1/2 where the two upper-arm angles
+    lie apart by more than :func:`~limbkin.estimators.rbpf.minor_mode_mass`'s gap: two
+    splits).  Returns (mean (6,), cov (6, 6), minor)."""
+    ma, mb = np.asarray(mean_a, float), np.asarray(mean_b, float)
+    d = ma - mb
+    ang = list(ANGLE_INDICES)
+    d[ang] = wrap_angle(d[ang])
+    means = np.stack([mb + d, mb])[:, None]
+    covs = np.stack([np.asarray(cov_a, float), np.asarray(cov_b, float)])[:, None]
+    mean, cov, minor = mixture_moments(np.array([0.5, 0.5]), means, covs, None)
+    return mean[0], 0.5 * (cov[0] + cov[0].T), max(float(minor[0]), 0.5 * (minor_a + minor_b))
+
+
+class RefitPool(RefitRBPF):
+    """``refit-pool``: the equal-weight pool of ``refit-filter``'s and ``refit-rbpf``'s
+    answers (online, each sample at once).
+
+    One run of :class:`RefitRBPF` already computes both answers at every sample: its
+    RBPF's (re-anchored by the solves where they disagree, the ``refit-rbpf`` answer) and
+    the solves' side (the last solve's bridging C-EKF between solves, the solve at its own
+    sample: the ``refit-filter`` answer, bit for bit, since the RBPF never feeds back into
+    the solves).  ``refit-pool`` reports their pool (:func:`pool_moments`): the mean of the
+    two, and a covariance that adds the spread between them -- where the two disagree (the
+    RBPF settled into a split the solves do not share, or the bridge drifted through a
+    hold) the band widens by as much as they disagree.
+
+    Why: ``refit-rbpf`` is the better of the two on reaching-like motion and
+    ``refit-filter`` on slow continuous motion, and each one's misses of its bands come in
+    episodes the other does not share; no sd factor per component put one method's bands
+    inside 60-80 / 90-98 % on both (README, "Online").  Measured before this class on the
+    training seeds (1000-1011, 50 s, I2A, ``human-reverting``; the two methods' raw runs,
+    pooled per component, experiment script): with one factor per component fitted over
+    both motions, phi1 / phi2 0.056 / 0.041 (refit-rbpf 0.052, refit-filter 0.068) on
+    reaching and 0.034 / 0.027 (0.041, 0.032) on sinusoidal motion on seeds 1000-1007,
+    the bands of every component 0.64-0.73 / 0.93-0.96 on both motions (seeds 1000-1011);
+    weight 0.3 on the RBPF's answer gave phi1 0.060 / 0.032 (reaching / sinusoidal, seeds
+    1000-1007) and 0.7 gave 0.053 / 0.037, one motion's angles traded against the other's:
+    equal weights kept.
+
+    The pool's covariance (raw, both answers unscaled) is scaled by the regime model's
+    factors for ``refit-pool``.  ``loglik``: the pool's predictive likelihood,
+    log((p_rbpf + p_bridge) / 2) of the two filters' predictive densities of the sample.
+    ``regime_probs``, ``ess``, ``resampled``, ``collapsed``: the RBPF's.  Cost: refit-rbpf's
+    (the pooling is a few 6 x 6 operations per sample).
+    """
+
+    method = "refit-pool"
+
+    def _answer(self, z, time) -> Estimate:
+        er, (mr, cr, minor_r), (mf, cf, minor_f, llf) = self._both(z, time)
+        mean, cov, minor = pool_moments(mr, cr, minor_r, mf, cf, minor_f)
+        loglik = float(np.logaddexp(er.loglik, llf) - np.log(2.0))
+        return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), ess=er.ess,
+                        resampled=er.resampled, loglik=loglik, n_missing=er.n_missing,
                         collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=minor)

@@ -12,14 +12,15 @@ on the first trial (Test03 Trial 1), with the reference's time offset searched w
 +-0.3 s; every trial then gets its own offset with that geometry.  Bounds suit a joint
 bending both ways: phi in [-pi, pi], |omega| <= 25 rad/s, |alpha| <= 400 rad/s^2.  Filters
 start from the default prior (no ground truth; the chain hangs at rest at the start).
-Rows ``rbpf+fitted``, ``refit-filter+fitted``, ``rbpf-smoother+fitted``, ``map-smoother+fitted``
-and ``lag-smoother+fitted`` (beyond the paper; ``lag-smoother`` answering each sample 2-3 s
-late as it streams, ``refit-filter`` at once) use jump-Markov
+Rows ``rbpf+fitted``, ``refit-filter+fitted``, ``refit-rbpf+fitted``, ``refit-pool+fitted``,
+``rbpf-smoother+fitted``, ``map-smoother+fitted`` and ``lag-smoother+fitted`` (beyond the
+paper; ``lag-smoother`` answering each sample 2-3 s late as it streams, the refit methods
+at once) use jump-Markov
 transition regimes fitted to the first trial's reference, like the geometry, and sd factors
 fitted on that trial (:func:`limbkin.calibration.calibrate_sd`).  Rows ``...+posture`` add a
 posture prior fitted to the same reference (:func:`limbkin.model.fit_posture`: the angles'
-circular mean and sd), which the RBPF's updates, the smoothers' MAP fits and ``refit-filter``'s fits
-and bridging C-EKF use, and their own sd factors.
+circular mean and sd), which the RBPF's updates, the smoothers' MAP fits and the refit
+methods' fits and bridging C-EKF (and RBPF) use, and their own sd factors.
 """
 from __future__ import annotations
 
@@ -96,10 +97,10 @@ def trial_data(folder, test, trial, config):
 
 
 PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
-NEW_METHODS = ("rbpf+fitted", "refit-filter+fitted", "refit-rbpf+fitted", "rbpf-smoother+fitted",
-               "map-smoother+fitted", "lag-smoother+fitted", "rbpf+posture", "refit-filter+posture",
-               "refit-rbpf+posture", "rbpf-smoother+posture", "map-smoother+posture",
-               "lag-smoother+posture")
+NEW_METHODS = ("rbpf+fitted", "refit-filter+fitted", "refit-rbpf+fitted", "refit-pool+fitted",
+               "rbpf-smoother+fitted", "map-smoother+fitted", "lag-smoother+fitted", "rbpf+posture",
+               "refit-filter+posture", "refit-rbpf+posture", "refit-pool+posture",
+               "rbpf-smoother+posture", "map-smoother+posture", "lag-smoother+posture")
 
 
 def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("DA", "IAG", "IA"),

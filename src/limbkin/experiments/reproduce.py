@@ -50,6 +50,7 @@ PUBLISHED = {
 #: ``METHOD+human-reverting`` on its velocity-reverting form.
 TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "rbpf+human-reverting", "refit-filter+human",
                                         "refit-filter+human-reverting", "refit-rbpf+human-reverting",
+                                        "refit-pool+human-reverting",
                                         "rbpf-smoother+human",
                                         "map-smoother+human", "lag-smoother+human")
 
@@ -121,7 +122,7 @@ def format_reproduction(table: int, result: dict, runs: int, particles: int,
     elif table == 4:
         count = "3000 particles"
     else:
-        count = "default particle counts (3000; RBPF 1024, refit-rbpf 512)"
+        count = "default particle counts (3000; RBPF 1024, refit-rbpf and refit-pool 512)"
     lines = [f"{what} ({runs} runs, {count})",
              f"{'row':<{W}}{'source':<10}" + "".join(f"{c:>16}" for c in STATE_NAMES)]
     for label, r in result.items():

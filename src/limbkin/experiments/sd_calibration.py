@@ -4,10 +4,10 @@ The RBPF methods' raw standard deviations are too small on simulated arm motion 
 +-1 sd bands held the truth 40-50 % of the time instead of 68 %): the regime model is a
 Gaussian-mixture approximation of movement, and the errors it leaves are heavier-tailed
 than a Gaussian.  :func:`fit_human_sd_scale` runs ``rbpf``, ``rbpf-smoother``, ``map-smoother``,
-``lag-smoother``, ``refit-filter`` and ``refit-rbpf`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
+``lag-smoother``, ``refit-filter``, ``refit-rbpf`` and ``refit-pool`` (HUMAN regimes, I2A, default particle counts, started from the true first state as in the
 simulation study) on simulated protocol, reaching and sinusoidal motion, 50 s at 50 Hz,
 *training* seeds 1000-1003 (the evaluation seeds of ``limbkin reproduce`` are 0-9; for
-``lag-smoother``, ``refit-filter`` and ``refit-rbpf`` 1000-1011, :data:`METHOD_SEEDS`), and fits the factors with
+``lag-smoother`` and the refit methods 1000-1011, :data:`METHOD_SEEDS`), and fits the factors with
 :func:`limbkin.calibration.calibrate_sd`.  ``map-smoother`` and
 ``lag-smoother`` (its default settings: 2 s late, tempered bands) are fitted on the
 reaching and sinusoidal runs only (:data:`METHOD_MOTIONS`): map-smoother's raw bands are close to
@@ -32,6 +32,10 @@ covariance being overconfident about the split): factors 1.07-1.35.
 1000-1011): its RBPF's raw bands are far too narrow (+-1 sd 0.44-0.51 on phi1), and one
 factor per component puts both motions near nominal (training runs, phi1: reaching 0.67 /
 0.93, sinusoidal 0.71 / 0.92 on ``human-reverting``).
+``refit-pool`` was fitted the same way (the pool of refit-filter's and refit-rbpf's answers;
+its raw bands are the widest of the three, +-1 sd 0.49-0.75 on phi1 per run, since they
+include the spread between the two answers): one factor per component holds every
+component within 0.64-0.73 / 0.93-0.96 on both training motions (``human-reverting``).
 The other methods keep four training seeds (more seeds would change their published
 rows; not done).  It takes several minutes on one core; the result is stored in
 :data:`limbkin.model.regimes.HUMAN`.
@@ -39,9 +43,9 @@ rows; not done).  It takes several minutes on one core; the result is stored in
 ``HUMAN_REVERTING`` (HUMAN's regimes with velocity reversion) carries factors fitted the
 same way, ``fit_human_sd_scale(HUMAN_REVERTING, methods=...)`` with the same seeds and
 motions per method: ``rbpf`` 1.73-2.90, ``rbpf-smoother`` 1.87-3.19, ``map-smoother``
-0.87-1.12, ``lag-smoother`` 0.88-1.16, ``refit-filter`` 1.00-1.21 and ``refit-rbpf``
-1.51-1.73 (HUMAN's: 1.52-1.87,
-1.80-2.48, 0.97-1.48, 0.99-1.52, 1.07-1.35 and 1.53-1.62: the smoothers' and the refit filter's raw
+0.87-1.12, ``lag-smoother`` 0.88-1.16, ``refit-filter`` 1.00-1.21, ``refit-rbpf``
+1.51-1.73 and ``refit-pool`` 0.91-1.14 (HUMAN's: 1.52-1.87,
+1.80-2.48, 0.97-1.48, 0.99-1.52, 1.07-1.35, 1.53-1.62 and 0.99-1.28: the smoothers' and the refit filter's raw
 bands are closer to nominal under velocity reversion, the RBPF's further from it).
 """
 from __future__ import annotations
@@ -54,10 +58,11 @@ from ..simulate import MOTION_KINDS, simulate
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
 METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal"),
-                  "refit-filter": ("reaching", "sinusoidal"), "refit-rbpf": ("reaching", "sinusoidal")}
+                  "refit-filter": ("reaching", "sinusoidal"), "refit-rbpf": ("reaching", "sinusoidal"),
+                  "refit-pool": ("reaching", "sinusoidal")}
 #: the training seeds of a method, where not TRAINING_SEEDS (module doc)
 METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012)), "refit-filter": tuple(range(1000, 1012)),
-                "refit-rbpf": tuple(range(1000, 1012))}
+                "refit-rbpf": tuple(range(1000, 1012)), "refit-pool": tuple(range(1000, 1012))}
 
 
 def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,

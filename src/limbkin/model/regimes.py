@@ -85,7 +85,7 @@ def _forward_backward(L, S, p0, post):
 
 #: estimators whose reported sd a regime model may carry a calibration for
 SD_SCALE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother", "refit-filter",
-                    "refit-rbpf")
+                    "refit-rbpf", "refit-pool")
 
 
 @dataclass(frozen=True)
@@ -258,14 +258,15 @@ HUMAN = Regimes(
     name="human",
     # sd factors (phi1, omega1, alpha1, phi2, omega2, alpha2): fitted by
     # limbkin.experiments.sd_calibration.fit_human_sd_scale (training seeds 1000-1003,
-    # lag-smoother, refit-filter and refit-rbpf 1000-1011; map-smoother, lag-smoother,
-    # refit-filter and refit-rbpf on reaching and sinusoidal motion only, see there)
+    # lag-smoother and the refit methods 1000-1011; map-smoother, lag-smoother and the
+    # refit methods on reaching and sinusoidal motion only, see there)
     sd_scale=(("rbpf", (1.87242, 1.75634, 1.64531, 1.84472, 1.65194, 1.5231)),
               ("rbpf-smoother", (2.33013, 2.40488, 1.96797, 2.4797, 2.27714, 1.8005)),
               ("map-smoother", (1.26562, 1.482319, 1.002447, 1.270257, 1.360606, 0.974448)),
               ("lag-smoother", (1.325266, 1.516382, 1.016919, 1.328305, 1.398817, 0.99121)),
               ("refit-filter", (1.354232, 1.342974, 1.081331, 1.328469, 1.199171, 1.074372)),
-              ("refit-rbpf", (1.618758, 1.577145, 1.533303, 1.614351, 1.593769, 1.533973))))
+              ("refit-rbpf", (1.618758, 1.577145, 1.533303, 1.614351, 1.593769, 1.533973)),
+              ("refit-pool", (1.278749, 1.265807, 1.006449, 1.271816, 1.182675, 0.994049))))
 
 #: ``HUMAN``'s regimes with velocity reversion kappa = 10 / s^2 on both links
 #: (:func:`~limbkin.model.limb.link_transition`): the variances and switching are HUMAN's
@@ -280,7 +281,8 @@ HUMAN_REVERTING = Regimes(
               ("map-smoother", (1.111343, 1.108826, 0.917277, 1.117479, 1.063088, 0.874661)),
               ("lag-smoother", (1.162941, 1.144107, 0.920159, 1.164276, 1.097692, 0.882665)),
               ("refit-filter", (1.213785, 1.117834, 0.996713, 1.212166, 1.052, 0.998665)),
-              ("refit-rbpf", (1.657017, 1.730644, 1.564084, 1.677857, 1.704048, 1.506632))))
+              ("refit-rbpf", (1.657017, 1.730644, 1.564084, 1.677857, 1.704048, 1.506632)),
+              ("refit-pool", (1.136273, 1.059576, 0.921834, 1.132383, 0.997798, 0.905455))))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
 BUILTIN = {"human": HUMAN, "human-reverting": HUMAN_REVERTING}
