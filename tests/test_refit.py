@@ -95,16 +95,18 @@ def test_refit_filter_answers_do_not_depend_on_later_samples_and_repeat():
     assert not np.allclose(bridge_only.mean[100:], full.mean[100:])
 
 
-def test_refit_filter_carries_missing_samples_through_and_flags_them():
+@pytest.mark.parametrize("cls", [RefitFilter, RefitPool])
+def test_refit_filter_carries_missing_samples_through_and_flags_them(cls):
     """A missing sample (NaN) is still answered, flagged in n_missing, a fully missing one
-    as a prediction: within a gap between two fits the bands widen sample by sample."""
+    as a prediction: within a gap between two fits the bands widen sample by sample (the
+    refit filter's, and the pool's of it and the RBPF)."""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 3.0, 50.0, seed=2, motion="reaching")
     Z = rec.Z.copy()
     Z[25] = np.nan                 # the sample of the first fit
     Z[40, 0] = np.nan
     Z[60:70] = np.nan              # 0.2 s gap, no fit inside (fits at 0.5 s, 1.0 s, 1.5 s, ...)
-    res = filter(RefitFilter(model, every_s=0.5, window_s=2.0, x0=rec.truth[0]), rec.time, Z)
+    res = filter(cls(model, every_s=0.5, window_s=2.0, x0=rec.truth[0]), rec.time, Z)
     assert len(res.time) == len(rec.time)
     assert np.all(np.isfinite(res.mean)) and np.all(np.isfinite(res.cov))
     assert res.n_missing[25] == model.n_obs and res.n_missing[40] == 1 and res.n_missing[65] == model.n_obs
