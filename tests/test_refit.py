@@ -365,7 +365,8 @@ def test_refit_rbpf_and_refit_pool_beat_c_erpf_on_arm_motion():
     ``refit-pool`` (the pool of refit-filter's and refit-rbpf's answers), on the same
     recordings: beats C-ERPF the same way, and its bands (factors fitted on training seeds
     1000-1011) hold both angles within 55-85 % / 85-99 % on both motions -- the ranges
-    refit-rbpf is not held to on reaching."""
+    refit-rbpf is not held to on reaching (these runs, phi1: reaching 61 % / 87 %,
+    sinusoidal 73 % / 96 %; README, ten 50 s evaluation runs: 64 % / 91 % and 68 % / 93 %)."""
     for motion, seeds in (("reaching", (11, 12, 13)), ("sinusoidal", (21, 22, 23, 24, 25))):
         meth, pool = "refit-rbpf+human-reverting", "refit-pool+human-reverting"
         runs = split_runs(("c-erpf", meth, pool), seeds, motion, 30.0)
