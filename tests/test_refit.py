@@ -232,7 +232,8 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
     """At every sample the pool of the refit filter's answer and refit-rbpf's (same seed,
     the same solves) as three separate runs give them: mean, covariance, and the predictive
     log-likelihood of the equal-weight mixture of the two filters' predictive densities;
-    the RBPF's regime probabilities; its bands at least as wide as the narrower answer's."""
+    the RBPF's regime probabilities.  (Its bands are then at least as wide as the narrower
+    answer's: the covariance check implies it.)"""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=4, motion="sinusoidal")
     kw = dict(every_s=0.5, window_s=4.0, x0=rec.truth[0], calibrated_sd=False)
@@ -253,7 +254,6 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
                                                                + np.exp(rf.loglik_increments)) / 2),
                                rtol=1e-10)
     np.testing.assert_array_equal(res.regime_probs, rb.regime_probs)
-    assert np.all(res.sd >= np.minimum(rb.sd, rf.sd) - 1e-12)
     # by name, with its own sd factors; causal and repeatable like refit-rbpf
     f = make_filter("refit-pool", model, every_s=1.0, ess_threshold=0.3)
     assert isinstance(f, RefitPool) and f.n_particles == 512 and f.every_s == 1.0

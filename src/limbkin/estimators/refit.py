@@ -158,14 +158,21 @@ class RefitFilter(OnlineFilter):
     def _advance(self, z, dt, time) -> Estimate:
         return self._answer(z, time)
 
-    def _answer(self, z, time) -> Estimate:
+    def _refit_answer(self, z, time):
+        """The sample through the solver: (the bridge's Estimate, whether a solve ran, the
+        refit filter's raw answer: mean, cov, minor) -- the solve's where one was due, else
+        the bridging C-EKF's with the last solve's minor-mode mass."""
         est, due = self._core._receive(z, time)
         if due:
             mean, cov, self._minor = self._solve()
         else:
             mean, cov = est.mean, est.cov
+        return est, due, (mean, cov, self._minor)
+
+    def _answer(self, z, time) -> Estimate:
+        est, _, (mean, cov, minor) = self._refit_answer(z, time)
         return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), loglik=est.loglik,
-                        n_missing=est.n_missing, minor_mode=self._minor)
+                        n_missing=est.n_missing, minor_mode=minor)
 
 
 def split_distance(mean_a, cov_a, mean_b, cov_b) -> float:
@@ -231,19 +238,17 @@ class RefitRBPF(RefitFilter):
     def _both(self, z, time):
         """One sample through both filters: (the RBPF's Estimate, the RBPF side's answer
         (mean, cov, minor) -- the solve's where it re-anchored --, the solves' side (mean,
-        cov, minor, loglik): refit-filter's answer, the bridge's or the solve's)."""
-        eb, due = self._core._receive(z, time)     # the solves' bridge: their warm start
+        cov, minor, loglik): refit-filter's answer, :meth:`RefitFilter._refit_answer`).
+        The solver and the RBPF share no state or random numbers, so their order does not
+        matter."""
+        eb, due, fside = self._refit_answer(z, time)
         er = self._rbpf.step(z, time)
         rside = (er.mean, er.cov, er.minor_mode)
-        fside = (eb.mean, eb.cov, self._minor, eb.loglik)
-        if due:
-            fm, fc, self._minor = self._solve()
-            fside = (fm, fc, self._minor, eb.loglik)
-            if split_distance(er.mean, er.cov, fm, fc) > self.gate:
-                self._rbpf.reanchor(fm, fc)
-                rside = (fm, fc, self._minor)
-                self.n_resets += 1
-        return er, rside, fside
+        if due and split_distance(er.mean, er.cov, fside[0], fside[1]) > self.gate:
+            self._rbpf.reanchor(fside[0], fside[1])
+            rside = fside
+            self.n_resets += 1
+        return er, rside, fside + (eb.loglik,)
 
     def _answer(self, z, time) -> Estimate:
         er, (mean, cov, minor), _ = self._both(z, time)

@@ -50,8 +50,7 @@ PUBLISHED = {
 #: ``METHOD+human-reverting`` on its velocity-reverting form.
 TABLE5_METHODS = tuple(PUBLISHED[5]) + ("rbpf+human", "rbpf+human-reverting", "refit-filter+human",
                                         "refit-filter+human-reverting", "refit-rbpf+human-reverting",
-                                        "refit-pool+human-reverting",
-                                        "rbpf-smoother+human",
+                                        "refit-pool+human-reverting", "rbpf-smoother+human",
                                         "map-smoother+human", "lag-smoother+human")
 
 

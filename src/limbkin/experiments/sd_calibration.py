@@ -56,13 +56,12 @@ from ..model.regimes import SD_SCALE_METHODS, Regimes
 from ..simulate import MOTION_KINDS, simulate
 
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
+#: the online methods built on the fixed-lag solve (limbkin.estimators.refit)
+REFIT_METHODS = ("refit-filter", "refit-rbpf", "refit-pool")
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
-METHOD_MOTIONS = {"map-smoother": ("reaching", "sinusoidal"), "lag-smoother": ("reaching", "sinusoidal"),
-                  "refit-filter": ("reaching", "sinusoidal"), "refit-rbpf": ("reaching", "sinusoidal"),
-                  "refit-pool": ("reaching", "sinusoidal")}
+METHOD_MOTIONS = {m: ("reaching", "sinusoidal") for m in ("map-smoother", "lag-smoother") + REFIT_METHODS}
 #: the training seeds of a method, where not TRAINING_SEEDS (module doc)
-METHOD_SEEDS = {"lag-smoother": tuple(range(1000, 1012)), "refit-filter": tuple(range(1000, 1012)),
-                "refit-rbpf": tuple(range(1000, 1012)), "refit-pool": tuple(range(1000, 1012))}
+METHOD_SEEDS = {m: tuple(range(1000, 1012)) for m in ("lag-smoother",) + REFIT_METHODS}
 
 
 def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
