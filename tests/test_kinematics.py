@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from limbkin.model.limb import transition_matrix, transition_steps
+from limbkin.model.transition import transition_matrix, transition_steps
 from limbkin.model import LimbModel, Sensor, wrap_angle
 from limbkin.model import kinematics as kin
 
@@ -100,7 +100,7 @@ def test_velocity_reverting_transition_is_the_exponential_of_its_drift(kappa, dt
     alpha' = -kappa omega (an independent computation of the same matrix)."""
     from scipy.linalg import expm
 
-    from limbkin.model.limb import link_transition
+    from limbkin.model.transition import link_transition
 
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -kappa, 0.0]])
     np.testing.assert_allclose(link_transition(dt, kappa), expm(A * dt), rtol=1e-10, atol=1e-13)

@@ -69,7 +69,7 @@ def test_distinct_minima_merge_repeats_and_are_weighted_by_posterior_density():
 def test_mixture_moments_band_weights_change_the_covariance_only():
     """The covariance with band weights is sum_l bw_l (P_l + d_l d_l^T), d_l = m_l - the
     mean with the ordinary weights (loops over l and t here, einsum there)."""
-    from limbkin.estimators.rbpf import mixture_moments
+    from limbkin.estimators.gaussian import mixture_moments
 
     rng = np.random.default_rng(5)
     L, T = 3, 4

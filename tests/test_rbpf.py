@@ -169,7 +169,7 @@ def test_rbpf_methods_beat_c_erpf_on_reaching_split():
 
 
 def test_minor_mode_mass_finds_two_separated_groups_only():
-    from limbkin.estimators.rbpf import minor_mode_mass
+    from limbkin.estimators.gaussian import minor_mode_mass
 
     rng = np.random.default_rng(0)
     one = rng.normal(0.5, 0.01, 200)

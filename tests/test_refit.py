@@ -13,7 +13,7 @@ import pytest
 from limbkin.errors import InputError
 from limbkin.estimators import (RBPF, FixedLagSmoother, RefitFilter, RefitPool, RefitRBPF, estimate, filter,
                                  make_filter)
-from limbkin.estimators.refit import pool_moments, split_distance
+from limbkin.estimators.gaussian import pool_moments, split_distance
 from limbkin.model import LimbModel, Posture, with_posture, with_regimes
 from limbkin.model.kinematics import wrap_angle
 from limbkin.model.regimes import HUMAN, HUMAN_REVERTING

@@ -5,7 +5,7 @@ import pytest
 
 from limbkin.errors import InputError
 from limbkin.estimators import filter, make_filter
-from limbkin.model.limb import transition_matrix
+from limbkin.model.transition import transition_matrix
 from limbkin.model import LimbModel, Regimes, fit_regimes, model_from_toml, with_regimes
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate

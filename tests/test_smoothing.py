@@ -10,7 +10,7 @@ import pytest
 from limbkin.errors import InputError
 from limbkin.estimators import estimate
 from limbkin.estimators.smoothing import ieks, map_cost, rts_smooth
-from limbkin.model.limb import transition_matrix, transition_steps
+from limbkin.model.transition import transition_matrix, transition_steps
 from limbkin.model import LimbModel, fit_transition_q, transition_residuals, with_q, with_regimes
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate

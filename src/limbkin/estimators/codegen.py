@@ -456,5 +456,5 @@ def loop_arithmetic(structure) -> dict:
         return count_operators(inspect.getsource(fn).split('"""')[-1].splitlines())
 
     ops = (count_operators(body) + calls["sincos"] * inner(fastmath.sincos.py_func)
-           + calls["wrap"] * inner(kernels._wrap.py_func))
+           + calls["wrap"] * inner(kernels.wrap_scalar.py_func))
     return {"ops": ops, "sincos": calls["sincos"], "wrap": calls["wrap"], "sqrt": calls["math.sqrt"]}

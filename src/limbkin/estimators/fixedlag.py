@@ -123,12 +123,13 @@ import numpy as np
 from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
-from .kalman import CEKF, kalman_update
+from .gaussian import kalman_update, mixture_moments
+from .kalman import CEKF
 from .mapsmoother import (REGIME_ITERATIONS, REGIME_ROUNDS, distinct_minima, minima_weights,
                           refine_under_regimes, regime_settings)
-from .rbpf import _sd_scale, mixture_moments, smoother_prior
+from .rbpf import _sd_scale
 from .results import Estimate, FilterResult
-from .smoothing import ieks, neutral_split_start
+from .smoothing import ieks, neutral_split_start, smoother_prior
 
 #: the default delay: a sample is answered by the first solve at least this many seconds after it
 LAG_S = 2.0

@@ -15,40 +15,13 @@ Angles are wrapped to ]-pi, pi] after each step.  ``loglik`` is log N(z; h(x-), 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .base import OnlineFilter
+from .gaussian import kalman_update
 from .init import N_KALMAN_INIT, initial_particles, weighted_moments
 from .results import Estimate
-
-LOG2PI = np.log(2.0 * np.pi)
-
-
-def kalman_update(x, P, z, h, H, R_diag):
-    """One measurement update (Joseph form) over the finite entries of ``z``.
-
-    Returns (x, P, loglik). Works for any (linear or linearised) model: ``h`` is the
-    predicted measurement and ``H`` its Jacobian at the prior mean.
-    """
-    mask = np.isfinite(z)
-    if not mask.any():
-        return x, P, 0.0
-    Hm, Rm = H[mask], np.diag(R_diag[mask])
-    y = z[mask] - h[mask]
-    S = Hm @ P @ Hm.T + Rm
-    S = 0.5 * (S + S.T)
-    cf = cho_factor(S, lower=True)
-    K = cho_solve(cf, Hm @ P).T  # P H^T S^-1  (P, S symmetric)
-    x = x + K @ y
-    IKH = np.eye(len(x)) - K @ Hm
-    P = IKH @ P @ IKH.T + K @ Rm @ K.T
-    P = 0.5 * (P + P.T)
-    logdet = 2.0 * np.sum(np.log(np.diag(cf[0])))
-    ll = -0.5 * (y @ cho_solve(cf, y) + logdet + mask.sum() * LOG2PI)
-    return x, P, float(ll)
-
 
 class EKF(OnlineFilter):
     """Extended Kalman filter on the model of §II; ``constrained=True`` gives the C-EKF."""

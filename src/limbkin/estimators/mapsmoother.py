@@ -36,7 +36,7 @@ the upper arm held still it reaches the truth's basin, and the lower J tells whi
    these figures from before step 3);
 5. reports the mixture of the minima (means; Laplace covariances plus the spread of the
    means), ``minor_mode`` = the mass away from the heaviest minimum where they disagree on
-   phi1 (:func:`~limbkin.estimators.rbpf.minor_mode_mass`), and, where the regime model
+   phi1 (:func:`~limbkin.estimators.gaussian.minor_mode_mass`), and, where the regime model
    carries them, the calibrated sd (``Regimes.sd_scale`` for ``map-smoother``).
 
 Same seed, same output (the RBPF pass is the only random part).  It needs a transition
@@ -53,9 +53,9 @@ import numpy as np
 from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
-from .rbpf import RBPFSmoother, _sd_scale, mixture_result, smoother_prior
+from .rbpf import RBPFSmoother, _sd_scale, mixture_result
 from .results import FilterResult
-from .smoothing import ieks, neutral_split_start
+from .smoothing import ieks, neutral_split_start, smoother_prior
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)

@@ -60,37 +60,17 @@ from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from .base import OnlineFilter, filter
+from .gaussian import minor_mode_mass, mixture_moments, sandwich, scale_cov
 from .init import N_KALMAN_INIT, initial_particles, weighted_moments
 from . import resampling
 from .particle import optimal_bandwidth
 from .random import CounterRNG
 from .results import Estimate, FilterResult
+from .smoothing import ieks, smoother_prior
 from .switching import RegimeSampler
 
 LOG2PI = math.log(2.0 * math.pi)
 BACKENDS = ("numba", "numpy")
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _sandwich(A, Pp, T, K, Rk):
-    """In place: Pp <- A Pp A^T + K diag(Rk) K^T (6 x 6, filled symmetrically), each entry
-    accumulated in one sum; K (6, m) may have m = 0.  T is scratch and holds A Pp (of the
-    Pp given) on return (the RTS pass of :mod:`~limbkin.estimators.smoothing` keeps it)."""
-    for i in range(6):
-        for j in range(6):
-            acc = 0.0
-            for k in range(6):
-                acc += A[i, k] * Pp[k, j]
-            T[i, j] = acc
-    for i in range(6):
-        for j in range(i, 6):
-            acc = 0.0
-            for k in range(6):
-                acc += T[i, k] * A[j, k]
-            for r in range(K.shape[1]):
-                acc += K[i, r] * Rk[r] * K[j, r]
-            Pp[i, j] = acc
-            Pp[j, i] = acc
 
 
 @njit(cache=True, nogil=True)
@@ -99,7 +79,7 @@ def _predict_cov_kernel(P, F, qd):
     T = np.empty((6, 6))
     none, no_r = np.empty((6, 0)), np.empty(0)
     for p in range(P.shape[0]):
-        _sandwich(F, P[p], T, none, no_r)
+        sandwich(F, P[p], T, none, no_r)
         for i in range(6):
             P[p, i, i] += qd[p, i]
 
@@ -181,7 +161,7 @@ def _update_kernel(P, H, y, Rk, dm, ll):
                 for r in range(m):
                     acc += K[i, r] * Hp[r, j]
                 A[i, j] = (1.0 if i == j else 0.0) - acc
-        _sandwich(A, Pp, T, K, Rk)      # Joseph form: (I - K H) P (I - K H)^T + K R K^T
+        sandwich(A, Pp, T, K, Rk)      # Joseph form: (I - K H) P (I - K H)^T + K R K^T
         q = 0.0   # v = C^-1 y
         for r in range(m):
             v = y[p, r]
@@ -190,58 +170,6 @@ def _update_kernel(P, H, y, Rk, dm, ll):
             vv[r] = v / C[r, r]
             q += vv[r] * vv[r]
         ll[p] = -0.5 * q - logdet - m * half_log2pi
-
-
-MODE_GAP = 4.0   # separation, in within-particle standard deviations, that makes two modes
-
-
-def minor_mode_mass(values, sds, w, gap: float = MODE_GAP) -> float:
-    """Probability mass of the smaller of two separated groups of particles along one
-    coordinate (0 when the particles form one group).
-
-    The particles' means are sorted and cut at the widest gap between neighbours (among
-    particles of weight > 1e-6 of the total); the cut separates two modes when that gap
-    exceeds ``gap`` times the weighted mean within-particle sd.  Used for the upper-arm
-    angle phi1: a second mode is a second upper-arm/elbow split that fits the data.
-    """
-    keep = w > 1e-6 * np.sum(w)
-    v, s, ww = values[keep], sds[keep], w[keep]
-    if len(v) < 2:
-        return 0.0
-    o = np.argsort(v, kind="stable")
-    v, ww = v[o], ww[o] / np.sum(ww)
-    gaps = np.diff(v)
-    k = int(np.argmax(gaps))
-    scale = float(np.sum(ww * s[o]))
-    if not gaps[k] > gap * max(scale, 1e-12):
-        return 0.0
-    below = float(np.sum(ww[:k + 1]))
-    return min(below, 1.0 - below)
-
-
-def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
-    """(m0, P0) of a smoother's MAP cost: N(x0 projected into C, Q) when the initial state
-    is given (the simulation study's prior), else the forward pass's first estimate."""
-    if x0 is not None:
-        return model.project(np.asarray(x0, float)), model.Q
-    return first_mean, first_cov + 1e-12 * np.eye(6)
-
-
-def mixture_moments(w, means, covs, sd_scale, band_w=None):
-    """Moments of the mixture with weights ``w`` (L,) of trajectories ``means`` (L, T, 6)
-    with Laplace covariances ``covs`` (L, T, 6, 6): (mean (T, 6) wrapped, cov (T, 6, 6) =
-    sum w_l (P_l + d_l d_l^T) scaled by the sd factors ``sd_scale`` (or None) as
-    diag(s) P diag(s), ``minor_mode`` (T,) from the trajectories' upper-arm angles).
-
-    ``band_w`` (L,): other weights for the covariance only -- the second moment about the
-    same mean, sum band_w_l (P_l + d_l d_l^T) (``lag-smoother``'s tempered weights)."""
-    mean = np.einsum("l,lti->ti", w, means)
-    d = means - mean
-    bw = w if band_w is None else np.asarray(band_w, float)
-    cov = np.einsum("l,ltij->tij", bw, covs) + np.einsum("l,lti,ltj->tij", bw, d, d)
-    sd1 = np.sqrt(np.maximum(covs[:, :, 0, 0], 0.0))
-    minor = np.array([minor_mode_mass(means[:, t, 0], sd1[:, t], w) for t in range(means.shape[1])])
-    return kin.wrap_state(mean), scale_cov(cov, sd_scale), minor
 
 
 def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scale,
@@ -262,12 +190,6 @@ def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scal
 def _sd_scale(model: LimbModel, method: str):
     """The sd factors (6,) the model's regimes carry for ``method`` (None without)."""
     return None if model.regimes is None else model.regimes.sd_scale_for(method)
-
-
-def scale_cov(cov, sd_scale):
-    """``cov`` (..., 6, 6) with the sd factors ``sd_scale`` (6,) applied, diag(s) P diag(s)
-    (correlations kept); ``cov`` itself for None."""
-    return cov if sd_scale is None else cov * np.outer(sd_scale, sd_scale)
 
 
 class RBPF(OnlineFilter):
@@ -462,8 +384,6 @@ class RBPFSmoother:
         self.sd_scale = _sd_scale(model, "rbpf-smoother") if calibrated_sd else None
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
-        from .smoothing import ieks
-
         md = self.model
         time, Z = np.asarray(time, float), np.asarray(Z, float)
         flt = RBPF(md, self.n_particles, seed=self.seed, x0=self.x0,

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import kinematics as kin
-from ..model.limb import transition_matrix
+from ..model.transition import transition_matrix
 
 LOG2PI = np.log(2.0 * np.pi)
 

@@ -87,11 +87,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..model.kinematics import ANGLE_INDICES, wrap_angle
 from ..model.limb import LimbModel
 from .base import OnlineFilter
 from .fixedlag import FixedLagSmoother
-from .rbpf import RBPF, _sd_scale, mixture_moments, scale_cov
+from .gaussian import mixture_moments, pool_moments, scale_cov, split_distance
+from .rbpf import RBPF, _sd_scale
 from .results import Estimate
 
 #: seconds between the solves that re-anchor the filter (module doc)
@@ -175,19 +175,6 @@ class RefitFilter(OnlineFilter):
                         n_missing=est.n_missing, minor_mode=minor)
 
 
-def split_distance(mean_a, cov_a, mean_b, cov_b) -> float:
-    """Squared Mahalanobis distance between two estimates' angles (phi1, phi2), differences
-    wrapped to ]-pi, pi], under the sum of their two angle covariances; +inf where that sum
-    is singular."""
-    ang = list(ANGLE_INDICES)
-    d = wrap_angle(np.asarray(mean_a, float)[ang] - np.asarray(mean_b, float)[ang])
-    S = np.asarray(cov_a, float)[np.ix_(ang, ang)] + np.asarray(cov_b, float)[np.ix_(ang, ang)]
-    try:
-        return float(d @ np.linalg.solve(S, d))
-    except np.linalg.LinAlgError:
-        return float("inf")
-
-
 class RefitRBPF(RefitFilter):
     """``refit-rbpf``: the refit filter's solves gating an RBPF (online, each sample at once).
 
@@ -255,25 +242,6 @@ class RefitRBPF(RefitFilter):
         return Estimate(float(time), mean, scale_cov(cov, self.sd_scale), ess=er.ess,
                         resampled=er.resampled, loglik=er.loglik, n_missing=er.n_missing,
                         collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=minor)
-
-
-def pool_moments(mean_a, cov_a, minor_a, mean_b, cov_b, minor_b):
-    """The equal-weight pool (linear opinion pool) of two estimates of one sample:
-    mean = (m_a + m_b) / 2 and cov = (P_a + P_b) / 2 + d d^T / 4 with d = m_a - m_b (its
-    angles wrapped to ]-pi, pi], so the pool of two angles near +-pi lies near +-pi), i.e.
-    :func:`~limbkin.estimators.rbpf.mixture_moments` of the two with weights 1/2 -- the
-    spread between the two answers is part of the band.  ``minor``: the larger of the two
-    answers' mean minor-mode mass and the pool's own (1/2 where the two upper-arm angles
-    lie apart by more than :func:`~limbkin.estimators.rbpf.minor_mode_mass`'s gap: two
-    splits).  Returns (mean (6,), cov (6, 6), minor)."""
-    ma, mb = np.asarray(mean_a, float), np.asarray(mean_b, float)
-    d = ma - mb
-    ang = list(ANGLE_INDICES)
-    d[ang] = wrap_angle(d[ang])
-    means = np.stack([mb + d, mb])[:, None]
-    covs = np.stack([np.asarray(cov_a, float), np.asarray(cov_b, float)])[:, None]
-    mean, cov, minor = mixture_moments(np.array([0.5, 0.5]), means, covs, None)
-    return mean[0], 0.5 * (cov[0] + cov[0].T), max(float(minor[0]), 0.5 * (minor_a + minor_b))
 
 
 class RefitPool(RefitRBPF):

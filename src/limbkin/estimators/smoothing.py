@@ -47,7 +47,7 @@ from numba import njit
 
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
-from .rbpf import _sandwich
+from .gaussian import sandwich
 
 BOUND_VARIANCE = 1e-6
 
@@ -110,7 +110,7 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     preallocated work arrays: one scalar Joseph-form update per observed channel,
     P <- A P A^T + var k k^T with A = I - k h^T computed as M = P - k (h^T P), then
     M - (M h) k^T + var k k^T; the prediction F P F^T and the backward G (Ps - P-) G^T by
-    the RBPF's in-place sandwich (:func:`limbkin.estimators.rbpf._sandwich`); the backward
+    the RBPF's in-place sandwich (:func:`limbkin.estimators.gaussian.sandwich`); the backward
     gain G = P_t F^T (P-_{t+1})^-1 by a Cholesky factorisation of P-_{t+1} (LAPACK's solve
     if it is not numerically positive definite), with F P_t the product the prediction
     formed on the way (kept per sample, not formed again).
@@ -128,7 +128,7 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     x = m0.copy()
     P = P0.copy()
     xn = np.empty(6)
-    W = np.empty((6, 6))                 # scratch of _sandwich
+    W = np.empty((6, 6))                 # scratch of sandwich
     none, no_r = np.empty((6, 0)), np.empty(0)
     Ph = np.empty(6)
     hP = np.empty(6)
@@ -142,7 +142,7 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
             Ft = F[t]
             _matvec(Ft, x, xn)
             x[:] = xn
-            _sandwich(Ft, P, W, none, no_r)            # P <- F P F^T; W = F P (the old P)
+            sandwich(Ft, P, W, none, no_r)            # P <- F P F^T; W = F P (the old P)
             FPf[t] = W
             for i in range(6):
                 P[i, i] += Qd[t, i]
@@ -216,7 +216,7 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
         for i in range(6):
             for j in range(6):
                 D[i, j] = Ps[t + 1, i, j] - Pp[t + 1, i, j]
-        _sandwich(G, D, W, none, no_r)                 # D <- G D G^T, symmetric
+        sandwich(G, D, W, none, no_r)                 # D <- G D G^T, symmetric
         for i in range(6):
             for j in range(6):
                 Ps[t, i, j] = Pft[i, j] + D[i, j]      # Pf is symmetric: so is Ps
@@ -277,6 +277,14 @@ def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
     if model.posture is not None:
         J += model.posture.cost(X)
     return J + 0.5 * float(np.sum(v**2)) / BOUND_VARIANCE
+
+
+def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
+    """(m0, P0) of a smoother's MAP cost: N(x0 projected into C, Q) when the initial state
+    is given (the simulation study's prior), else the forward pass's first estimate."""
+    if x0 is not None:
+        return model.project(np.asarray(x0, float)), model.Q
+    return first_mean, first_cov + 1e-12 * np.eye(6)
 
 
 def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,

@@ -16,12 +16,14 @@ import numpy as np
 
 from ..errors import InputError
 from .kinematics import ANGLE_INDICES, wrap_angle
-from .limb import LimbModel, transition_steps
+from .limb import LimbModel
+from .regimes import Regimes
+from .transition import transition_steps
 
 
 def transition_residuals(time, X, kappa=(0.0, 0.0)) -> np.ndarray:
     """One-step residuals (T-1, 6) of the constant-acceleration transition (with ``kappa``,
-    the velocity-reverting one, :func:`~limbkin.model.limb.link_transition`); NaN rows kept."""
+    the velocity-reverting one, :func:`~limbkin.model.transition.link_transition`); NaN rows kept."""
     time, X = np.asarray(time, float), np.asarray(X, float)
     if X.ndim != 2 or X.shape[1] != 6 or X.shape[0] != time.shape[0]:
         raise InputError(f"states must be (T, 6) with one row per time stamp, got {X.shape}")
@@ -69,10 +71,9 @@ def fit_regimes(recordings, k: int = 3, iterations: int = 300, name: str = "fitt
        is the matrix of label-transition counts plus one (Laplace), row-normalised.
 
     Components are ordered by their acceleration variance (regime 0 = the stillest).
-    ``kappa``: a velocity reversion (:func:`~limbkin.model.limb.link_transition`) under which
+    ``kappa``: a velocity reversion (:func:`~limbkin.model.transition.link_transition`) under which
     the residuals are taken; the returned model carries it.
     """
-    from .regimes import Regimes
 
     if k < 1:
         raise InputError(f"regimes: expected k >= 1, got {k}")

@@ -5,7 +5,7 @@
 * the sensor layout (paper Table 2, geometry and noise of Table 3),
 * the observation function ``h`` and its analytic Jacobian (eqs. 3-5, 10-12),
 * the constant-acceleration transition ``F(dt)`` (eqs. 6-8; optionally velocity-reverting,
-  :func:`link_transition`) and its covariance ``Q``,
+  :func:`~limbkin.model.transition.link_transition`) and its covariance ``Q``,
 * the hard bounds ``b``, ``c`` of the configuration space C (eq. 9).
 
 Defaults are the values of §IV-C: ``Q = diag(1e-4, 1e-2, 25)`` per link (per step) and
@@ -26,6 +26,9 @@ import numpy as np
 
 from ..errors import InputError
 from . import kinematics as kin
+from . import regimes as rg
+from .posture import from_dict as posture_from_dict
+from .transition import check_kappa, transition_matrix, transition_steps
 
 DEFAULT_Q_LINK = (1e-4, 1e-2, 25.0)
 DEFAULT_LOWER = (-math.pi / 6, -10.0, -40.0, 0.0, -10.0, -100.0)
@@ -73,77 +76,6 @@ PRESETS: dict[str, tuple[Sensor, ...]] = {
 DEFAULT_UPPER_LENGTH = 0.30
 
 
-def link_transition(dt, kappa: float = 0.0) -> np.ndarray:
-    """One link's transition matrix (3, 3) over a step ``dt`` (or (n, 3, 3) for an array of
-    steps), state (phi, omega, alpha).
-
-    ``kappa`` = 0: the paper's constant acceleration, eqs. (7)-(8),
-    ``[[1, dt, dt^2 / 2], [0, 1, dt], [0, 0, 1]]``.
-
-    ``kappa`` > 0 (1/s^2): *velocity reversion*, the exact discretisation of
-    phi' = omega, omega' = alpha, alpha' = -kappa omega (+ the white noise of Q): the rate
-    and acceleration turn like a harmonic oscillator of angular frequency w = sqrt(kappa),
-    and a hold (omega = alpha = 0) stays a hold::
-
-        [[1, sin(w dt) / w,  (1 - cos(w dt)) / kappa],
-         [0, cos(w dt),      sin(w dt) / w          ],
-         [0, -w sin(w dt),   cos(w dt)              ]]
-
-    (expm of the drift matrix; kappa -> 0 gives constant acceleration).  Why: under
-    constant acceleration a movement keeps its acceleration until the noise turns it, so at
-    the upper arm's turns a forearm-only filter keeps the arm moving past the turn; arm
-    movements are bounded, and their accelerations oppose their velocities on average (for
-    a sinusoid of frequency f exactly, kappa = (2 pi f)^2).  README, "Velocity reversion".
-    """
-    dt = np.asarray(dt, float)
-    out = np.zeros(dt.shape + (3, 3))
-    if kappa == 0.0:
-        out[..., 0, 0] = out[..., 1, 1] = out[..., 2, 2] = 1.0
-        out[..., 0, 1] = out[..., 1, 2] = dt
-        out[..., 0, 2] = 0.5 * dt * dt
-        return out
-    w = math.sqrt(kappa)
-    s, c = np.sin(w * dt), np.cos(w * dt)
-    out[..., 0, 0] = 1.0
-    out[..., 0, 1] = out[..., 1, 2] = s / w
-    out[..., 0, 2] = 2.0 * np.sin(0.5 * w * dt) ** 2 / kappa   # (1 - cos) / kappa, no cancellation
-    out[..., 1, 1] = out[..., 2, 2] = c
-    out[..., 2, 1] = -w * s
-    return out
-
-
-def check_kappa(kappa, where: str) -> tuple[float, float]:
-    """``kappa`` as (upper arm, forearm) floats, each >= 0 and finite; else an InputError
-    naming ``where``."""
-    try:
-        k = tuple(float(v) for v in kappa)
-    except (TypeError, ValueError):
-        k = ()
-    if len(k) != 2 or any(not (math.isfinite(v) and v >= 0) for v in k):
-        raise InputError(f"{where}: expected 2 numbers >= 0 (upper arm, forearm; 1/s^2), got {kappa!r}")
-    return k
-
-
-def transition_matrix(dt: float, kappa=(0.0, 0.0)) -> np.ndarray:
-    """The state's transition (6, 6) over a step ``dt``: :func:`link_transition` per link,
-    block-diagonal (``kappa``: the upper arm's and the forearm's reversion)."""
-    F = np.zeros((6, 6))
-    F[:3, :3] = link_transition(dt, kappa[0])
-    F[3:, 3:] = link_transition(dt, kappa[1])
-    return F
-
-
-def transition_steps(time, kappa=(0.0, 0.0)) -> np.ndarray:
-    """:func:`transition_matrix` for every step of a time base: (T, 6, 6), F[t] maps
-    x_{t-1} to x_t (F[0] is the identity)."""
-    dt = np.diff(np.asarray(time, float))
-    F = np.zeros((len(dt) + 1, 6, 6))
-    F[0] = np.eye(6)
-    for k, kap in zip((0, 3), kappa):
-        F[1:, k:k + 3, k:k + 3] = link_transition(dt, kap)
-    return F
-
-
 @dataclass(frozen=True)
 class LimbModel:
     """Model of §II: 2-link chain, sensors, transition and configuration space.
@@ -154,7 +86,7 @@ class LimbModel:
     upper_length : L, length of segment 1 (m)
     q : per-step transition variances, 6 values (phi1, omega1, alpha1, phi2, omega2, alpha2)
     kappa : velocity reversion of the (upper arm, forearm) transition, 1/s^2 (0: the paper's
-        constant acceleration; :func:`link_transition`); :func:`limbkin.model.with_regimes`
+        constant acceleration; :func:`~limbkin.model.transition.link_transition`); :func:`limbkin.model.with_regimes`
         sets it from a regime model that carries one
     regimes : optional :class:`~limbkin.model.regimes.Regimes` (hold / move switching noise);
         particle filters then draw each particle's regimes, and ``q`` should be the
@@ -281,7 +213,7 @@ class LimbModel:
     def F(self, dt: float) -> np.ndarray:
         """Eqs. (7)-(8): block-diagonal transition for step ``dt`` -- the paper's constant
         acceleration, or with :attr:`kappa` the velocity-reverting one
-        (:func:`link_transition`).  The filters ask for it at every step, and a recording's
+        (:func:`~limbkin.model.transition.link_transition`).  The filters ask for it at every step, and a recording's
         steps are mostly equal, so the last step's matrix is kept and returned again (the
         callers only read it): 0.3 us instead of 22 us."""
         hit = self._cache.get("F")
@@ -437,8 +369,6 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
             raise InputError(f"{source}: [transition] must be a table")
         _unknown(t, {"q", "regimes", "kappa"}, f"{source}: transition")
         if "regimes" in t:
-            from . import regimes as rg
-
             r = t["regimes"]
             if isinstance(r, str):
                 if r.lower() not in rg.BUILTIN:
@@ -465,8 +395,6 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
             k = _vec(t["kappa"], f"{source}: transition.kappa", sizes=(1, 2))
             kw["kappa"] = check_kappa(k * 2 if len(k) == 1 else k, f"{source}: transition.kappa")
     if "posture" in doc:
-        from .posture import from_dict as posture_from_dict
-
         kw["posture"] = posture_from_dict(doc["posture"], f"{source}: posture")
     try:
         return LimbModel(sensors=tuple(sensors), upper_length=L, gravity=g, name=source, **kw)

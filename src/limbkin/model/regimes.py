@@ -22,7 +22,7 @@ It carries sd factors for the RBPF methods and the MAP and fixed-lag smoothers
 (:attr:`Regimes.sd_scale`), fitted on seeds 1000-1003 (the fixed-lag smoother's on 1000-1011,
 the regimes' own training seeds) by :mod:`limbkin.experiments.sd_calibration`.
 ``HUMAN_REVERTING`` is the same noise on the velocity-reverting transition (kappa = 10 / s^2,
-:func:`~limbkin.model.limb.link_transition`), with sd factors of its own.
+:func:`~limbkin.model.transition.link_transition`), with sd factors of its own.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import InputError
-from .limb import check_kappa
+from .transition import check_kappa
 
 LINKS = ("upper", "forearm")
 
@@ -94,7 +94,7 @@ class Regimes:
     (K_i x K_i, rows summing to 1).
 
     ``kappa``: the velocity reversion (upper arm, forearm; 1/s^2) of the transition this
-    noise goes with (:func:`~limbkin.model.limb.link_transition`; 0: constant
+    noise goes with (:func:`~limbkin.model.transition.link_transition`; 0: constant
     acceleration); :func:`~limbkin.model.with_regimes` puts it on the model.
 
     ``sd_scale``: optional ((method, (6 factors)), ...) for methods of ``SD_SCALE_METHODS``:
@@ -269,7 +269,7 @@ HUMAN = Regimes(
               ("refit-pool", (1.278749, 1.265807, 1.006449, 1.271816, 1.182675, 0.994049))))
 
 #: ``HUMAN``'s regimes with velocity reversion kappa = 10 / s^2 on both links
-#: (:func:`~limbkin.model.limb.link_transition`): the variances and switching are HUMAN's
+#: (:func:`~limbkin.model.transition.link_transition`): the variances and switching are HUMAN's
 #: (fitted under constant acceleration); kappa was chosen on training seeds 1000-1007 of
 #: sinusoidal motion among 0 / 4 / 10 / 25 (refit-filter phi1 0.044 / 0.039 / 0.032 / 0.046)
 #: and checked on reaching (0.084 -> 0.068); README, "Velocity reversion".  Its sd factors
