@@ -6,7 +6,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench reproduce clean
+.PHONY: demo test bench reproduce pendulum walking sd-calibration clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,19 @@ test: $(STAMP)
 reproduce: $(STAMP)
 	$(VENV)/bin/limbkin reproduce --table 4
 	$(VENV)/bin/limbkin reproduce --table 5
+
+# the speed figures (benchmarks/README.md) and the research drivers of experiments/ (README there)
+bench: $(STAMP)
+	$(PY) benchmarks/bench.py
+
+pendulum: $(STAMP)
+	$(PY) experiments/pendulum.py
+
+walking: $(STAMP)
+	$(PY) experiments/walking.py
+
+sd-calibration: $(STAMP)
+	$(PY) experiments/sd_calibration.py
 
 clean:
 	rm -rf $(VENV) limbkin-demo .pytest_cache

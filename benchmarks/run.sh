@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 make -s .venv/.installed
-{ date -u; uname -m; nproc; .venv/bin/limbkin bench; } | tee benchmarks/last_run.txt
+{ date -u; uname -m; nproc; .venv/bin/python benchmarks/bench.py; } | tee benchmarks/last_run.txt

@@ -1,7 +1,16 @@
 """Shared fixtures.  Tests are grouped by topic: model, estimators, simulation, io, cli."""
+import sys
+from pathlib import Path
+
 import pytest
 
 from limbkin.model import LimbModel
+
+# the repository root, so that the scripts outside the package import as modules
+# (``import experiments.pendulum``, ``import benchmarks.bench``)
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 
 @pytest.fixture(params=["D2A", "DA", "IAG", "I2A"])

@@ -102,7 +102,7 @@ def test_human_sd_factors_are_fitted_on_each_methods_own_training_runs(monkeypat
     per (motion, seed) simulated with that seed and run with it; ``seeds`` given overrides
     the seeds of every method.  calibrate_sd is replaced by a recorder (the fit itself is
     tested above), so this checks which runs each method's factors come from."""
-    import limbkin.experiments.sd_calibration as sc
+    import experiments.sd_calibration as sc
     from limbkin.model.regimes import HUMAN
 
     calls, sims = [], []

@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,7 +99,9 @@ def test_batch_command_matches_estimate(tmp_path):
 
 
 def test_bench_prints_the_figures():
-    p = run("bench", "--quick")
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "benchmarks/bench.py", "--quick"], capture_output=True, text=True,
+                       cwd=root)
     assert p.returncode == 0, p.stderr
     for key in ("particle-steps/s", "numba", "numpy", "speed-up", "wearers", "online step", "EKF",
                 "lag-smoother", "refit-filter", "refit-pool", "x refit-filter's", "wearers per core", "roofline",

@@ -1,7 +1,7 @@
 """The ``limbkin`` command line.
 
 Commands: simulate, estimate, batch, convert, evaluate, reproduce, plot, export, diagram, demo,
-bench.  Every user mistake
+reference, calibrate, merge.  Every user mistake
 is reported as one line ``limbkin: error: ...`` with exit status 2.
 """
 from __future__ import annotations
@@ -221,12 +221,6 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("-o", "--outdir", required=True,
                     help="folder for the estimates (NAME.est.csv for each NAME.csv)")
 
-    bn = sub.add_parser("bench", help="measure the filters' speed (particle-steps/s, wearers in real time)",
-                        **_fmt("Print speed figures of C-ERPF on I2A: compiled path vs the NumPy "
-                               "reference at 300, 3000 and 30000 particles, wearers followed in "
-                               "real time on all cores, online step latency, EKF samples/s."))
-    bn.add_argument("--quick", action="store_true", help="smaller sizes and budgets (a smoke run)")
-
     ex = sub.add_parser("export", help="export estimated angles to OpenSim (.mot)", **_fmt(
         "Write phi1 and phi2 of an estimate (or truth) CSV as OpenSim coordinates "
         "arm_flex_<side> and elbow_flex_<side>, in degrees, in a .mot storage file."))
@@ -292,18 +286,6 @@ def build_parser() -> argparse.ArgumentParser:
                     "rbpf-smoother and map-smoother, limbkin.model.posture)")
     cb.add_argument("-o", "--output", required=True, help="calibrated layout .toml to write")
 
-    pe = sub.add_parser("pendulum", help="results on the RepoIMU pendulum (Tests 03-05), Table 7/8 layout",
-                        **_fmt("Reference from the Vicon quaternions, IMU channels from the "
-                               "sample-and-hold exports, geometry from calibration on Test03 Trial 1, "
-                               "then DA, IAG and IA with EKF, C-EKF, ERPF and C-ERPF on all 9 trials, "
-                               "and limbkin's RBPF methods with transition regimes (+fitted) and "
-                               "also a posture prior (+posture) fitted on the calibration trial "
-                               "(data: Szczęsna et al., ICCVG 2016, RepoIMU)."))
-    pe.add_argument("--data", default="../shared/data/repoimu_pendulum",
-                    help="folder with the Pendulum_TestXX_TrialN_Segment_K.csv files")
-    pe.add_argument("--particles", type=_positive_int, default=3000)
-    pe.add_argument("--json", help="also write the per-trial scores to this JSON file")
-
     mg = sub.add_parser("merge", help="merge recording CSVs of different sensors onto one time base",
                         **_fmt("Merge recording CSVs (e.g. one per IMU, each from `limbkin convert`) "
                                "into one: the first file's time stamps are the time base; every "
@@ -312,15 +294,6 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("recordings", nargs="+", help="recording CSVs with distinct channel names")
     mg.add_argument("--max-gap", type=_positive_float, default=0.1, help="seconds (default 0.1)")
     mg.add_argument("-o", "--output", required=True, help="merged recording CSV")
-
-    wk = sub.add_parser("walking", help="results on the walking person (BIDS, markers + IMUs), exploratory",
-                        **_fmt("Right arm of participant pp003 walking over obstacles (Warmerdam et al., "
-                               "Sensors 2021; BIDS motion): marker reference, accelerometer axes and "
-                               "geometry by calibration, systems aligned by the calibration's offset; "
-                               "IA and DA with EKF, C-EKF, ERPF and C-ERPF."))
-    wk.add_argument("--data", default="../shared/data/warmerdam_pp003", help="the BIDS folder")
-    wk.add_argument("--particles", type=_positive_int, default=3000)
-    wk.add_argument("--plot", help="write the IA C-ERPF estimate against the reference to this image")
 
     d = sub.add_parser("diagram", help="draw the chain's geometry and conventions", **_fmt(
         "Draw the 2-link chain of paper Fig. 1 with the sensor axes and angle conventions."))
@@ -473,7 +446,7 @@ def cmd_evaluate(a):
 
 def cmd_reproduce(a):
     from ..errors import InputError
-    from ..experiments import format_reproduction, reproduce
+    from ..reproduce import format_reproduction, reproduce
 
     prog = None
     if sys.stderr.isatty():
@@ -541,12 +514,6 @@ def cmd_batch(a):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "
           f"{a.seed}..{a.seed + len(results) - 1})")
-
-
-def cmd_bench(a):
-    from ..bench import run
-
-    run(quick=a.quick)
 
 
 def cmd_convert(a):
@@ -675,18 +642,6 @@ def cmd_calibrate(a):
     print(f"wrote {a.output}")
 
 
-def cmd_pendulum(a):
-    from ..experiments.pendulum import format_results, run
-
-    prog = None
-    if sys.stderr.isatty():
-        prog = lambda msg: print(f"  {msg}", file=sys.stderr)  # noqa: E731
-    res = run(a.data, particles=a.particles, progress=prog)
-    print(format_results(res, a.particles))
-    if a.json:
-        Path(a.json).write_text(json.dumps(res, indent=1, default=float))
-
-
 def cmd_merge(a):
     import numpy as np
 
@@ -713,31 +668,6 @@ def cmd_merge(a):
     write_recording(a.output, base_t, Z, names)
     miss = int(np.isnan(Z).any(axis=1).sum())
     print(f"wrote {a.output} ({len(base_t)} samples, {', '.join(names)}; {miss} with missing channels)")
-
-
-def cmd_walking(a):
-    from ..experiments.walking import run
-    from ..model.kinematics import STATE_NAMES
-
-    r = run(a.data, particles=a.particles)
-    print(f"walking person (pp003, obstacleHigh), right arm, {a.particles} particles: normalised error")
-    print("accelerometer axes chosen: " + ", ".join(f"{k} {v['axes']} (residual {v['rms']:.2f} m/s^2)"
-                                                      for k, v in r["axes"].items()))
-    print(f"{'config':<7}{'method':<8}" + "".join(f"{c:>10}" for c in STATE_NAMES) + f"{'cover1 φ1':>11}{'cover1 φ2':>11}")
-    for cfg in ("IA", "DA"):
-        for meth in ("ekf", "c-ekf", "erpf", "c-erpf"):
-            s = r[cfg][meth]["scores"]
-            print(f"{cfg:<7}{meth:<8}" + "".join(f"{s['score'][c]:>10.3f}" for c in STATE_NAMES)
-                  + f"{s['cover1']['phi1']:>11.2f}{s['cover1']['phi2']:>11.2f}")
-    for cfg in ("IA", "DA"):
-        print(f"[{cfg}] " + r[cfg]["calibration"].replace("\n", "\n      "))
-    if a.plot:
-        from ..plotting import plot_estimate
-
-        res, X = r["IA"]["c-erpf"]["result"], r["IA"]["c-erpf"]["truth"]
-        plot_estimate(a.plot, res.time, res.mean, res.sd, X,
-                      title="walking, right arm, IA (forearm accelerometer), C-ERPF vs markers")
-        print(f"wrote {a.plot}")
 
 
 def cmd_export(a):
@@ -785,10 +715,9 @@ def cmd_demo(a):
 
 COMMANDS = {"simulate": cmd_simulate, "estimate": cmd_estimate, "evaluate": cmd_evaluate,
             "reproduce": cmd_reproduce, "plot": cmd_plot, "diagram": cmd_diagram, "demo": cmd_demo,
-            "batch": cmd_batch, "bench": cmd_bench, "export": cmd_export, "convert": cmd_convert,
+            "batch": cmd_batch, "export": cmd_export, "convert": cmd_convert,
             "reference": cmd_reference, "calibrate": cmd_calibrate,
-            "pendulum": cmd_pendulum, "merge": cmd_merge,
-            "walking": cmd_walking}
+            "merge": cmd_merge}
 
 
 def main(argv=None) -> int:

@@ -50,10 +50,13 @@ bands are closer to nominal under velocity reversion, the RBPF's further from it
 """
 from __future__ import annotations
 
-from ..calibration import calibrate_sd
-from ..model import LimbModel, with_regimes
-from ..model.regimes import SD_SCALE_METHODS, Regimes
-from ..simulate import MOTION_KINDS, simulate
+import argparse
+import sys
+
+from limbkin.calibration import calibrate_sd
+from limbkin.model import LimbModel, with_regimes
+from limbkin.model.regimes import BUILTIN, SD_SCALE_METHODS, Regimes
+from limbkin.simulate import MOTION_KINDS, simulate
 
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
 #: the online methods built on the fixed-lag solve (limbkin.estimators.refit)
@@ -85,3 +88,34 @@ def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
         model = calibrate_sd(model, [runs[k] for k in keys], (method,), x0_from_reference=True,
                              seeds=[s for _, s in keys])
     return model.regimes
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python experiments/sd_calibration.py",
+        description="Refit the sd factors of a built-in regime model (module doc: training motions "
+                    "and seeds per method) and print them as the layout .toml lines "
+                    "sd_scale_METHOD = [...], next to the stored ones.  Several minutes per method.")
+    p.add_argument("--regimes", default="human", choices=tuple(BUILTIN),
+                   help="the built-in regime model (default human; human-reverting: HUMAN_REVERTING)")
+    p.add_argument("--methods", default=",".join(SD_SCALE_METHODS),
+                   help="comma-separated methods (default: all of " + ", ".join(SD_SCALE_METHODS) + ")")
+    a = p.parse_args(argv)
+    methods = tuple(m.strip() for m in a.methods.split(",") if m.strip())
+    bad = [m for m in methods if m not in SD_SCALE_METHODS]
+    if bad or not methods:
+        p.error(f"--methods: unknown method {bad[0]!r}" if bad else "--methods: none given")
+    stored = BUILTIN[a.regimes]
+    fitted = fit_human_sd_scale(stored, methods=methods)
+    print(f"sd factors of {a.regimes!r} (phi1, omega1, alpha1, phi2, omega2, alpha2):")
+    for meth in methods:
+        key = f"sd_scale_{meth.replace('-', '_')}"
+        print(f"{key} = [" + ", ".join(f"{v:.6g}" for v in fitted.sd_scale_for(meth)) + "]")
+        old = stored.sd_scale_for(meth)
+        if old is not None:
+            print("# stored:  [" + ", ".join(f"{v:.6g}" for v in old) + "]")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,4 +1,4 @@
-"""``limbkin bench``: speed figures of the particle filters, measured in one run.
+"""``python benchmarks/bench.py``: speed figures of the particle filters, measured in one run.
 
 Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
 
@@ -29,18 +29,20 @@ batched 6 x 6 LAPACK calls run one matrix at a time, single-threaded.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import os
+import sys
 import time
 import tracemalloc
 
 import numpy as np
 
-from .estimators import filter, make_filter
-from .estimators.codegen import loop_arithmetic
-from .estimators.fastmath import njit
-from .model import LimbModel
-from .simulate import simulate
+from limbkin.estimators import filter, make_filter
+from limbkin.estimators.codegen import loop_arithmetic
+from limbkin.estimators.fastmath import njit
+from limbkin.model import LimbModel
+from limbkin.simulate import simulate
 
 RATE = 50.0
 
@@ -201,7 +203,7 @@ def propagation_ns(model, rec, n: int = 3000, reps: int = 500, rounds: int = 5) 
 
 def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
     """Run many wearers at once on all cores; returns (wearers followable, details)."""
-    from .batch import run_batch
+    from limbkin.batch import run_batch
 
     workers = workers or os.cpu_count() or 1
     k = 2 * workers
@@ -225,9 +227,9 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
     the 30 s window has filled (the steady cost), and for those before; and each sample's
     own time in the steady part (the refit filter's samples that run a fit take longest).
     Returns (steady, filling, per-sample steady) arrays."""
-    from .estimators import FixedLagSmoother, RefitFilter, RefitPool
-    from .model import with_regimes
-    from .model.regimes import HUMAN
+    from limbkin.estimators import FixedLagSmoother, RefitFilter, RefitPool
+    from limbkin.model import with_regimes
+    from limbkin.model.regimes import HUMAN
 
     sensors = LimbModel.preset("I2A")
     rec = simulate(sensors, duration, RATE, seed=seed, motion="reaching")
@@ -284,8 +286,8 @@ def run(quick: bool = False, out=print):
     res = filter(ekf, rec.time, rec.Z)
     el = time.perf_counter() - t0
     out(f"EKF: {len(res.time) / el:,.0f} samples/s ({len(res.time) / el / RATE:.0f}x real time)")
-    from .model import with_regimes
-    from .model.regimes import HUMAN
+    from limbkin.model import with_regimes
+    from limbkin.model.regimes import HUMAN
 
     rb = make_filter("rbpf", with_regimes(model, HUMAN), seed=0, x0=rec.truth[0])
     rb.step(rec.Z[0], rec.time[0])
@@ -325,3 +327,23 @@ def run(quick: bool = False, out=print):
             "refit_filter_worst_sample_s": worst["refit-filter"], "refit_pool_s_per_s": refit["refit-pool"],
             "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
             "roots_ns": roots}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python benchmarks/bench.py",
+        description="Print speed figures of C-ERPF on I2A: compiled path vs the NumPy reference at "
+                    "300, 3000 and 30000 particles, wearers followed in real time on all cores, "
+                    "online step latency, EKF samples/s, the RBPF's step, the streaming methods' "
+                    "computing per second of data and the propagation kernel's roofline.")
+    p.add_argument("--quick", action="store_true", help="smaller sizes and budgets (a smoke run)")
+    a = p.parse_args(argv)
+    try:
+        run(quick=a.quick)
+    except BrokenPipeError:  # output piped into e.g. `head`
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -20,14 +20,14 @@ import os
 
 import numpy as np
 
-from ..batch import process_pool
-from ..estimators import estimate
-from ..estimators.fixedlag import LAG_S
-from ..metrics import evaluate
-from ..model import LimbModel, with_regimes
-from ..model.regimes import BUILTIN
-from ..model.kinematics import STATE_NAMES
-from ..simulate import simulate
+from .batch import process_pool
+from .estimators import estimate
+from .estimators.fixedlag import LAG_S
+from .metrics import evaluate
+from .model import LimbModel, with_regimes
+from .model.regimes import BUILTIN
+from .model.kinematics import STATE_NAMES
+from .simulate import simulate
 
 PUBLISHED = {
     4: {  # C-ERPF, four configurations
