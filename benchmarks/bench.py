@@ -228,6 +228,7 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
     own time in the steady part (the refit filter's samples that run a fit take longest).
     Returns (steady, filling, per-sample steady) arrays."""
     from limbkin.estimators import FixedLagSmoother, RefitFilter, RefitPool
+    from limbkin.estimators.fixedlag import SolveSettings
     from limbkin.model import with_regimes
     from limbkin.model.regimes import HUMAN
 
@@ -248,7 +249,7 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
         feed(rec.Z[k], rec.time[k])
         each[k] = time.perf_counter() - a
         per[min(int(rec.time[k] - rec.time[0]), len(per) - 1)] += each[k]
-    filled = int(est.window_s) + 1
+    filled = int(SolveSettings.fit_window_s) + 1
     return per[filled:], per[1:filled], each[rec.time - rec.time[0] >= filled]
 
 

@@ -39,7 +39,7 @@ from limbkin.io.raw import RawFormat, SensorMapping, read_raw
 from limbkin.io.resample import uniform_grid
 from limbkin.metrics import evaluate
 from limbkin.model import LimbModel, Sensor, fit_posture, fit_regimes, with_posture, with_regimes
-from limbkin.model.regimes import SD_SCALE_METHODS
+from limbkin.registry import METHODS
 from limbkin.model.kinematics import STATE_NAMES
 from limbkin.reference import angles_from_quaternions, kinematics, quaternions_on_grid
 
@@ -128,11 +128,12 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
         variants = {"fitted": with_regimes(cmodel, regimes),
                     "posture": with_posture(with_regimes(cmodel, regimes), fit_posture([(grid, shifted)]))}
         training = [(grid, apply_tilts(Z, cmodel, cal.tilts), shifted)]
-        for v in variants:   # the RBPF methods' sd factors, from the same calibration trial
+        factors = {}   # the RBPF methods' sd factors, from the same calibration trial
+        for v in variants:
             sd_methods = tuple(m.partition("+")[0] for m in methods if m.endswith("+" + v)
-                               and m.partition("+")[0] in SD_SCALE_METHODS)
+                               and "sd_factors" in METHODS[m.partition("+")[0]].options)
             if sd_methods:
-                variants[v] = calibrate_sd(variants[v], training, sd_methods, seed=seed)
+                factors[v] = calibrate_sd(variants[v], training, sd_methods, seed=seed)
         results[cfg] = {"calibration": cal.report(), **{m: [] for m in methods}}
         for test, trial in TRIALS:
             _, g, Zt, Xt = first if (test, trial) == TRIALS[0] else trial_data(folder, test, trial, cfg)
@@ -141,8 +142,10 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
             Xs = reference_at(g, g, Xt, off)
             for meth in methods:
                 name, _, variant = meth.partition("+")
+                own = factors.get(variant, {}).get(name)
                 res = estimate(name, variants.get(variant, cmodel), g, Zt,
-                               n_particles=particles if name in PARTICLE_METHODS else None, seed=seed)
+                               n_particles=particles if name in PARTICLE_METHODS else None, seed=seed,
+                               **({} if own is None else {"sd_factors": own}))
                 results[cfg][meth].append(evaluate(res.mean, Xs, res.sd))
                 if progress:
                     progress(f"{cfg} Test{test} Trial{trial} {meth}")

@@ -55,10 +55,14 @@ import sys
 
 from limbkin.calibration import calibrate_sd
 from limbkin.model import LimbModel, with_regimes
-from limbkin.model.regimes import BUILTIN, SD_SCALE_METHODS, Regimes
+from limbkin.calibration import sd_factors
+from limbkin.model.regimes import BUILTIN, Regimes
+from limbkin.registry import METHODS
 from limbkin.simulate import MOTION_KINDS, simulate
 
 TRAINING_SEEDS = (1000, 1001, 1002, 1003)
+#: the methods with fitted sd factors (those with an sd_factors option)
+SD_SCALE_METHODS = tuple(m for m, info in METHODS.items() if "sd_factors" in info.options)
 #: the online methods built on the fixed-lag solve (limbkin.estimators.refit)
 REFIT_METHODS = ("refit-filter", "refit-rbpf", "refit-pool")
 #: the training motions of a method, where not all of MOTION_KINDS (module doc)
@@ -69,15 +73,16 @@ METHOD_SEEDS = {m: tuple(range(1000, 1012)) for m in ("lag-smoother",) + REFIT_M
 
 def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
                        layout: str = "I2A", duration: float = 50.0, rate: float = 50.0,
-                       methods=SD_SCALE_METHODS) -> Regimes:
-    """``regimes`` with sd factors for every method of ``methods`` (default all of
-    ``SD_SCALE_METHODS``) fitted on
+                       methods=SD_SCALE_METHODS) -> dict:
+    """The sd factors {method: (6,)} on ``regimes`` of every method of ``methods`` (default
+    all of ``SD_SCALE_METHODS``) fitted on
     simulated training motion (module doc: ``motions``, or the method's own of
     ``METHOD_MOTIONS``; ``seeds`` for every method if given, else the method's own of
     ``METHOD_SEEDS`` or ``TRAINING_SEEDS``); each run's filter seed is its recording's seed."""
     sensors = LimbModel.preset(layout)
     model = with_regimes(sensors, regimes)
     runs = {}                                  # (motion, seed) -> recording, simulated once
+    out = {}
     for method in methods:
         own = METHOD_SEEDS.get(method, TRAINING_SEEDS) if seeds is None else seeds
         keys = [(motion, s) for motion in METHOD_MOTIONS.get(method, motions) for s in own]
@@ -85,35 +90,60 @@ def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
             if (motion, s) not in runs:
                 r = simulate(sensors, duration, rate, seed=s, motion=motion)
                 runs[motion, s] = (r.time, r.Z, r.truth)
-        model = calibrate_sd(model, [runs[k] for k in keys], (method,), x0_from_reference=True,
-                             seeds=[s for _, s in keys])
-    return model.regimes
+        out.update(calibrate_sd(model, [runs[k] for k in keys], (method,), x0_from_reference=True,
+                                seeds=[s for _, s in keys]))
+    return out
+
+
+def provenance(regimes: str, methods) -> list[str]:
+    """The header lines of the table: what wrote it, at which commit, on which runs."""
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    lines = ["Fitted sd factors per transition and method (limbkin.calibration.sd_factors).",
+             "Written by experiments/sd_calibration.py; do not edit by hand.",
+             f"last run: --regimes {regimes} --methods {','.join(methods)} at commit {commit};",
+             "simulated I2A, 50 s at 50 Hz, each run started at the true state; per method:"]
+    for m in methods:
+        seeds = METHOD_SEEDS.get(m, TRAINING_SEEDS)
+        lines.append(f"  {m}: seeds {seeds[0]}-{seeds[-1]}, motions "
+                     f"{', '.join(METHOD_MOTIONS.get(m, MOTION_KINDS))}")
+    return lines
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python experiments/sd_calibration.py",
         description="Refit the sd factors of a built-in regime model (module doc: training motions "
-                    "and seeds per method) and print them as the layout .toml lines "
-                    "sd_scale_METHOD = [...], next to the stored ones.  Several minutes per method.")
+                    "and seeds per method), print them next to the stored ones and, with --write, "
+                    "store them in limbkin's table (src/limbkin/calibration/sd_factors.toml).  "
+                    "Several minutes per method.")
     p.add_argument("--regimes", default="human", choices=tuple(BUILTIN),
                    help="the built-in regime model (default human; human-reverting: HUMAN_REVERTING)")
     p.add_argument("--methods", default=",".join(SD_SCALE_METHODS),
                    help="comma-separated methods (default: all of " + ", ".join(SD_SCALE_METHODS) + ")")
+    p.add_argument("--write", action="store_true", help="write the fitted factors into the table")
     a = p.parse_args(argv)
     methods = tuple(m.strip() for m in a.methods.split(",") if m.strip())
     bad = [m for m in methods if m not in SD_SCALE_METHODS]
     if bad or not methods:
         p.error(f"--methods: unknown method {bad[0]!r}" if bad else "--methods: none given")
-    stored = BUILTIN[a.regimes]
-    fitted = fit_human_sd_scale(stored, methods=methods)
+    stored = sd_factors.table().get(a.regimes, {})
+    fitted = fit_human_sd_scale(BUILTIN[a.regimes], methods=methods)
     print(f"sd factors of {a.regimes!r} (phi1, omega1, alpha1, phi2, omega2, alpha2):")
     for meth in methods:
-        key = f"sd_scale_{meth.replace('-', '_')}"
-        print(f"{key} = [" + ", ".join(f"{v:.6g}" for v in fitted.sd_scale_for(meth)) + "]")
-        old = stored.sd_scale_for(meth)
-        if old is not None:
-            print("# stored:  [" + ", ".join(f"{v:.6g}" for v in old) + "]")
+        print(f"{meth} = [" + ", ".join(f"{v:.7g}" for v in fitted[meth]) + "]")
+        if meth in stored:
+            print("# stored:  [" + ", ".join(f"{v:.7g}" for v in stored[meth]) + "]")
+    if a.write:
+        table = {k: dict(v) for k, v in sd_factors.table().items()}
+        table.setdefault(a.regimes, {}).update(fitted)
+        sd_factors.TABLE_PATH.write_text(sd_factors.format_table(table, provenance(a.regimes, methods)))
+        print(f"wrote {sd_factors.TABLE_PATH}")
     return 0
 
 

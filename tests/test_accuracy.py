@@ -16,7 +16,7 @@ from limbkin.simulate import simulate
 def scores(layout, method, seed, particles=1000, duration=50.0, init_truth=True):
     m = LimbModel.preset(layout)
     rec = simulate(m, duration, 50.0, seed)
-    res = filter(make_filter(method, m, n_particles=particles, seed=seed,
+    res = filter(make_filter(method, m, n_particles=None if method in ("ekf", "c-ekf") else particles, seed=seed,
                              x0=rec.truth[0] if init_truth else None), rec.time, rec.Z)
     return evaluate(res.mean, rec.truth, res.sd)
 

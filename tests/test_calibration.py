@@ -83,11 +83,11 @@ def test_sd_calibration_fitted_on_one_recording_holds_on_another():
     recs = [simulate(noisy, 10.0, 50.0, seed=s, motion="reaching") for s in (31, 32, 33)]
     fitted = calibrate_sd(model, [(r.time, r.Z, r.truth) for r in recs[:2]], ("rbpf",),
                           x0_from_reference=True)
-    f = fitted.regimes.sd_scale_for("rbpf")
-    assert f is not None and np.all(f[[0, 3]] > 1.0)
+    f = np.array(fitted["rbpf"])
+    assert np.all(f[[0, 3]] > 1.0)
     held = recs[2]
     kw = dict(n_particles=None, seed=5, x0=held.truth[0])
-    cal = estimate("rbpf", fitted, held.time, held.Z, **kw)
+    cal = estimate("rbpf", model, held.time, held.Z, sd_factors=fitted["rbpf"], **kw)
     raw = estimate("rbpf", model, held.time, held.Z, **kw)
     cover = [np.mean(np.abs(errors(r.mean, held.truth)[:, [0, 3]]) <= r.sd[:, [0, 3]], axis=0)
              for r in (cal, raw)]
@@ -111,7 +111,7 @@ def test_human_sd_factors_are_fitted_on_each_methods_own_training_runs(monkeypat
     def fake_calibrate(model, recordings, methods, x0_from_reference, seeds):
         assert x0_from_reference
         calls.append((methods, list(seeds)))
-        return model
+        return {methods[0]: (1.0,) * 6}
 
     def short_simulate(sensors, duration, rate, seed, motion):
         sims.append((motion, seed))

@@ -50,7 +50,7 @@ def test_lag_smoother_on_a_linear_model_is_the_rts_smoother_of_the_data_so_far(s
     m = loose_box(gyro_model(kappa))
     t, Z = simulate_linear(m, seed, 120)
     every = 0.5
-    res = FixedLagSmoother(m, lag_s=lag, every_s=every, window_s=10.0, x0=X0, iterations=40,
+    res = FixedLagSmoother(m, lag_s=lag, every_s=every, fit_window_s=10.0, x0=X0, iterations=40,
                            warm_iterations=40).smooth(t, Z)
     np.testing.assert_array_equal(res.time, t)
     solver = _answering_solve(t, lag, every)
@@ -71,7 +71,7 @@ def test_lag_smoother_on_a_linear_model_is_the_rts_smoother_of_the_data_so_far(s
 def test_lag_smoother_answers_do_not_depend_on_later_samples():
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 10.0, 50.0, seed=3, motion="reaching")
-    kw = dict(lag_s=1.0, every_s=1.0, window_s=5.0, x0=rec.truth[0])
+    kw = dict(lag_s=1.0, every_s=1.0, fit_window_s=5.0, x0=rec.truth[0])
     full = FixedLagSmoother(model, **kw).smooth(rec.time, rec.Z)
     part = FixedLagSmoother(model, **kw).smooth(rec.time[:301], rec.Z[:301])
     # in the whole run, the samples answered by solves at or before sample 300
@@ -85,13 +85,13 @@ def test_lag_smoother_answers_do_not_depend_on_later_samples():
     s = FixedLagSmoother(model, **kw)
     for k in range(len(rec.time)):
         s.push(rec.Z[k], rec.time[k])
-    assert len(s._t) <= (5.0 + 1.0 + 1.0) * 50 + 2
+    assert s.solver.buffered <= (5.0 + 1.0 + 1.0) * 50 + 2
 
 
 def test_lag_smoother_streaming_gives_the_answers_once_and_in_order():
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=1, motion="sinusoidal")
-    s = FixedLagSmoother(model, lag_s=1.0, every_s=0.5, window_s=3.0, x0=rec.truth[0])
+    s = FixedLagSmoother(model, lag_s=1.0, every_s=0.5, fit_window_s=3.0, x0=rec.truth[0])
     got = []
     for k in range(len(rec.time)):
         new = s.push(rec.Z[k], rec.time[k])
@@ -109,7 +109,7 @@ def test_lag_zero_answers_each_solve_up_to_its_newest_sample():
     answer comes at most ``every`` after its sample (zero delay for the solve's own)."""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 5.0, 50.0, seed=4, motion="reaching")
-    s = FixedLagSmoother(model, lag_s=0.0, every_s=0.5, window_s=3.0, x0=rec.truth[0])
+    s = FixedLagSmoother(model, lag_s=0.0, every_s=0.5, fit_window_s=3.0, x0=rec.truth[0])
     delays, solves = [], 0
     for k in range(len(rec.time)):
         new = s.push(rec.Z[k], rec.time[k])
@@ -121,7 +121,7 @@ def test_lag_zero_answers_each_solve_up_to_its_newest_sample():
     assert solves >= 8 and len(delays) + len(rest) == len(rec.time)
     assert min(delays) == 0.0 and max(delays) <= 0.5 + 1e-9
     # a whole recording: every sample answered once, in time order
-    got = FixedLagSmoother(model, lag_s=0.0, every_s=0.5, window_s=3.0,
+    got = FixedLagSmoother(model, lag_s=0.0, every_s=0.5, fit_window_s=3.0,
                            x0=rec.truth[0]).smooth(rec.time, rec.Z)
     np.testing.assert_array_equal(got.time, rec.time)
 
@@ -135,7 +135,7 @@ def test_band_temperature_widens_the_bands_where_fits_disagree_and_keeps_the_mea
     # seed 1001: solves keep several minima after the regime refinement (on seed 1000's
     # first 12 s the refitted minima merge into one, and no band differs)
     rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=1001, motion="reaching")
-    kw = dict(x0=rec.truth[0], calibrated_sd=False, lag_s=1.0, window_s=6.0)
+    kw = dict(x0=rec.truth[0], calibrated_sd=False, lag_s=1.0, fit_window_s=6.0)
     one = FixedLagSmoother(model, band_temperature=1.0, **kw).smooth(rec.time, rec.Z)
     hot = FixedLagSmoother(model, band_temperature=30.0, **kw).smooth(rec.time, rec.Z)
     np.testing.assert_array_equal(hot.mean, one.mean)
@@ -148,7 +148,7 @@ def test_band_temperature_widens_the_bands_where_fits_disagree_and_keeps_the_mea
 def test_lag_smoother_rejects_bad_settings():
     m = LimbModel.preset("I2A")
     with pytest.raises(InputError, match="window"):
-        FixedLagSmoother(m, lag_s=2.0, every_s=1.0, window_s=3.0)
+        FixedLagSmoother(m, lag_s=2.0, every_s=1.0, fit_window_s=3.0)
     for bad in (-0.5, np.nan, np.inf):
         with pytest.raises(InputError, match="lag"):
             FixedLagSmoother(m, lag_s=bad)

@@ -55,10 +55,10 @@ def run_case(name: str):
         rev = with_regimes(BASE, BUILTIN["human-reverting"])
         t2, Z2 = _gapped()
         if method == "lag-smoother":
-            return FixedLagSmoother(rev, window_s=5.0, lag_s=1.0).smooth(t2, Z2)
+            return FixedLagSmoother(rev, fit_window_s=5.0, lag_s=1.0).smooth(t2, Z2)
         cls = {"refit-filter": RefitFilter, "refit-rbpf": RefitRBPF, "refit-pool": RefitPool}[method]
         kw = {} if cls is RefitFilter else {"n_particles": 128, "seed": 4}
-        return filter(cls(rev, window_s=5.0, **kw), t2, Z2)
+        return filter(cls(rev, fit_window_s=5.0, **kw), t2, Z2)
     if variant == "x0":
         return estimate(method, human, t, Z, seed=2, x0=X[0])
     if variant == "raw":

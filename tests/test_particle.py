@@ -88,17 +88,18 @@ def test_threads_give_identical_results(recordings):
 @pytest.mark.parametrize("method", ["ekf", "c-ekf", "erpf", "c-erpf", "bootstrap"])
 def test_same_seed_same_output_and_online_equals_offline(recordings, method):
     m, t, Z, _ = recordings["I2A"]
-    a = filter(make_filter(method, m, n_particles=300, seed=7), t, Z)
-    b = filter(make_filter(method, m, n_particles=300, seed=7), t, Z)
+    n = None if method in ("ekf", "c-ekf") else 300
+    a = filter(make_filter(method, m, n_particles=n, seed=7), t, Z)
+    b = filter(make_filter(method, m, n_particles=n, seed=7), t, Z)
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.cov, b.cov)
-    online = make_filter(method, m, n_particles=300, seed=7)
+    online = make_filter(method, m, n_particles=n, seed=7)
     for k in range(len(t)):
         est = online.step(Z[k], t[k])
         np.testing.assert_array_equal(est.mean, a.mean[k])
         np.testing.assert_array_equal(est.sd, a.sd[k])
     if method in PARTICLE_METHODS:
-        c = filter(make_filter(method, m, n_particles=300, seed=8), t, Z)
+        c = filter(make_filter(method, m, n_particles=n, seed=8), t, Z)
         assert not np.array_equal(a.mean, c.mean)
 
 

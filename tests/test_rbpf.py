@@ -20,6 +20,12 @@ from limbkin.simulate import simulate
 from test_linear_gaussian import X0, gyro_model, simulate_linear, textbook_kalman
 from test_smoothing import loose_box, textbook_rts
 
+def sd_table(transition, method):
+    """The stored sd factors (6,) of ``method`` on the built-in ``transition``."""
+    from limbkin.calibration.sd_factors import table
+    return np.array(table()[transition][method])
+
+
 
 def test_rbpf_without_regimes_is_the_exact_kalman_filter():
     m = loose_box(gyro_model())
@@ -163,7 +169,7 @@ def test_rbpf_methods_beat_c_erpf_on_reaching_split():
         # the sd factors (fitted on other seeds) bring the +-1 sd coverage of both angles
         # closer to the nominal 68 % than the raw mixture sd (these runs: raw 0.25-0.35)
         name, _, tr = meth.partition("+")
-        f = (HUMAN_REVERTING if tr else HUMAN).sd_scale_for(name)[[0, 3]]
+        f = sd_table(tr or "human", name)[[0, 3]]
         cal, raw = np.mean(r <= 1, axis=0), np.mean(r * f <= 1, axis=0)
         assert np.all(np.abs(cal - 0.683) < np.abs(raw - 0.683)), (meth, cal, raw)
 
@@ -205,10 +211,10 @@ def test_calibrated_sd_scales_only_the_covariance(method):
     means, weights and everything else unchanged; without factors nothing changes."""
     m = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 2.0, 50.0, seed=2, motion="reaching")
-    kw = dict(n_particles=32, seed=1, x0=rec.truth[0])
+    kw = dict(n_particles=None if method == "lag-smoother" else 32, seed=1, x0=rec.truth[0])
     cal = estimate(method, m, rec.time, rec.Z, **kw)
     raw = estimate(method, m, rec.time, rec.Z, calibrated_sd=False, **kw)
-    s = HUMAN.sd_scale_for(method)
+    s = sd_table("human", method)
     np.testing.assert_array_equal(cal.mean, raw.mean)
     np.testing.assert_allclose(cal.cov, raw.cov * np.outer(s, s), rtol=1e-12)
     np.testing.assert_allclose(cal.sd, raw.sd * s, rtol=1e-12)

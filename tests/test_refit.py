@@ -25,8 +25,14 @@ from test_posture import MU, SD, posture_rows
 from test_rbpf import split_runs
 from test_smoothing import loose_box
 
+def sd_table(transition, method):
+    """The stored sd factors (6,) of ``method`` on the built-in ``transition``."""
+    from limbkin.calibration.sd_factors import table
+    return np.array(table()[transition][method])
 
-LINEAR_SOLVER = dict(every_s=0.5, window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
+
+
+LINEAR_SOLVER = dict(every_s=0.5, fit_window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
 REFIT_FILTERS = {"refit-filter": lambda m: RefitFilter(m, **LINEAR_SOLVER),
                  # without regimes every particle of the RBPF is the same Kalman filter, and
                  # so is the solve's newest sample: re-anchored at every solve or never
@@ -59,7 +65,7 @@ def test_refit_filter_with_posture_is_the_kalman_filter_with_the_prior_rows():
     prior's rows observed at every sample."""
     m = with_posture(loose_box(gyro_model()), Posture(MU, SD))
     t, Z = simulate_linear(m, 0)      # 30 samples: the angles stay within pi of the prior's
-    f = RefitFilter(m, every_s=0.1, window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
+    f = RefitFilter(m, every_s=0.1, fit_window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
     res = filter(f, t, Z)
     assert f.n_solves == 5
     mk, Pk, _ = textbook_kalman(m, Z, posture_rows(MU, SD))
@@ -68,7 +74,7 @@ def test_refit_filter_with_posture_is_the_kalman_filter_with_the_prior_rows():
     # refit-rbpf: its RBPF takes the prior as its second update too, never re-anchored or
     # always; refit-pool: the pool of the two
     for cls, gate in ((RefitRBPF, np.inf), (RefitRBPF, 0.0), (RefitPool, 2.0)):
-        g = filter(cls(m, 8, every_s=0.1, window_s=10.0, x0=X0, iterations=40,
+        g = filter(cls(m, 8, every_s=0.1, fit_window_s=10.0, x0=X0, iterations=40,
                        warm_iterations=40, gate=gate), t, Z)
         np.testing.assert_allclose(g.mean, mk, atol=1e-6)
         np.testing.assert_allclose(g.cov, Pk, rtol=1e-5, atol=1e-10)
@@ -77,7 +83,7 @@ def test_refit_filter_with_posture_is_the_kalman_filter_with_the_prior_rows():
 def test_refit_filter_answers_do_not_depend_on_later_samples_and_repeat():
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 8.0, 50.0, seed=3, motion="reaching")
-    kw = dict(every_s=0.5, window_s=4.0, x0=rec.truth[0])
+    kw = dict(every_s=0.5, fit_window_s=4.0, x0=rec.truth[0])
     full = filter(RefitFilter(model, **kw), rec.time, rec.Z)
     cut = 213                                 # between two solves
     part = filter(RefitFilter(model, **kw), rec.time[:cut], rec.Z[:cut])
@@ -90,7 +96,7 @@ def test_refit_filter_answers_do_not_depend_on_later_samples_and_repeat():
     f = make_filter("refit-filter", model, x0=rec.truth[0], every_s=1.0)
     assert isinstance(f, RefitFilter) and f.every_s == 1.0
     np.testing.assert_array_equal(again.mean, filter(f, rec.time, rec.Z).mean)
-    bridge_only = filter(RefitFilter(model, **dict(kw, every_s=100.0, window_s=300.0)),
+    bridge_only = filter(RefitFilter(model, **dict(kw, every_s=100.0, fit_window_s=300.0)),
                          rec.time, rec.Z)
     assert not np.allclose(bridge_only.mean[100:], full.mean[100:])
 
@@ -106,7 +112,7 @@ def test_refit_filter_carries_missing_samples_through_and_flags_them(cls):
     Z[25] = np.nan                 # the sample of the first fit
     Z[40, 0] = np.nan
     Z[60:70] = np.nan              # 0.2 s gap, no fit inside (fits at 0.5 s, 1.0 s, 1.5 s, ...)
-    res = filter(cls(model, every_s=0.5, window_s=2.0, x0=rec.truth[0]), rec.time, Z)
+    res = filter(cls(model, every_s=0.5, fit_window_s=2.0, x0=rec.truth[0]), rec.time, Z)
     assert len(res.time) == len(rec.time)
     assert np.all(np.isfinite(res.mean)) and np.all(np.isfinite(res.cov))
     assert res.n_missing[25] == model.n_obs and res.n_missing[40] == 1 and res.n_missing[65] == model.n_obs
@@ -118,20 +124,21 @@ def test_refit_filter_options_and_bad_settings():
     assert RefitFilter(model).every_s == 0.5
     raw = RefitFilter(model, calibrated_sd=False)
     assert raw.sd_scale is None and RefitFilter(model).sd_scale is not None
-    assert RefitFilter(model, regime_rounds=0)._core.regime_rounds == 0
-    core = RefitFilter(model)._core              # the solve's defaults are lag-smoother's
-    ref = FixedLagSmoother(model)
+    assert RefitFilter(model, regime_rounds=0).solver.regime_rounds == 0
+    # the solve's defaults are lag-smoother's but for every_s (one declaration: SolveSettings)
+    solve = RefitFilter(model).solver
+    ref = FixedLagSmoother(model).solver
     for k in ("window_s", "split_starts", "iterations", "warm_iterations", "merge_tol",
               "hold_start", "band_temperature", "regime_rounds", "regime_iterations"):
-        assert getattr(core, k) == getattr(ref, k), k
-    assert core.lag_s == 0.0 and core._bridge_posture is None    # (no posture prior here)
+        assert getattr(solve, k) == getattr(ref, k), k
+    assert solve.every_s == 0.5 and ref.every_s == 1.0
     with pytest.raises(InputError, match="lag_s"):
         RefitFilter(model, lag_s=1.0)
     with pytest.raises(InputError, match="every"):
         RefitFilter(model, every_s=0.0)
     with pytest.raises(InputError, match="window"):
-        RefitFilter(model, every_s=5.0, window_s=6.0)
-    with pytest.raises(InputError, match="unknown filter option"):
+        RefitFilter(model, every_s=5.0, fit_window_s=6.0)
+    with pytest.raises(InputError, match="method 'refit-filter' has no option 'lag'"):
         make_filter("refit-filter", model, lag=1.0)
     check_rejects_bad_samples(RefitFilter(model).step, model.n_obs)
 
@@ -144,7 +151,7 @@ def test_refit_rbpf_is_the_rbpf_gated_by_the_solves():
     a cut recording gives the same answers, another seed other ones."""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=4, motion="sinusoidal")
-    kw = dict(every_s=0.5, window_s=4.0, x0=rec.truth[0])
+    kw = dict(every_s=0.5, fit_window_s=4.0, x0=rec.truth[0])
     free = filter(RBPF(model, 64, seed=3, x0=rec.truth[0], calibrated_sd=False), rec.time, rec.Z)
     never = RefitRBPF(model, 64, seed=3, gate=np.inf, calibrated_sd=False, **kw)
     res = filter(never, rec.time, rec.Z)
@@ -173,16 +180,17 @@ def test_refit_rbpf_by_name_options_and_bad_settings():
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     f = make_filter("refit-rbpf", model, every_s=1.0, ess_threshold=0.3, calibrated_sd=False)
     assert isinstance(f, RefitRBPF) and f.n_particles == 512 and f.every_s == 1.0
-    assert f._rbpf.ess_threshold == 0.3 and f.sd_scale is None
+    assert f.rbpf.ess_threshold == 0.3 and f.sd_scale is None
     # its own sd factors, not the refit filter's
-    np.testing.assert_array_equal(RefitRBPF(model).sd_scale, HUMAN_REVERTING.sd_scale_for("refit-rbpf"))
+    np.testing.assert_array_equal(RefitRBPF(model).sd_scale, sd_table("human-reverting", "refit-rbpf"))
     assert not np.allclose(RefitRBPF(model).sd_scale, RefitFilter(model).sd_scale)
     with pytest.raises(InputError, match="gate"):
         RefitRBPF(model, gate=-1.0)
     with pytest.raises(InputError, match="particles"):
         make_filter("refit-rbpf", model, n_particles=0)
-    with pytest.raises(InputError, match="unknown filter option"):
-        make_filter("refit-rbpf", model, gate=1.0)
+    assert make_filter("refit-rbpf", model, gate=1.0).gate == 1.0
+    with pytest.raises(InputError, match="no option 'lag_s' .*option of lag-smoother"):
+        make_filter("refit-rbpf", model, lag_s=1.0)
     check_rejects_bad_samples(RefitRBPF(model, 16).step, model.n_obs)
     # the distance of the gate: angles wrapped, the two covariances summed
     P = np.diag([0.01, 1, 1, 0.04, 1, 1])
@@ -236,7 +244,7 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
     answer's: the covariance check implies it.)"""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=4, motion="sinusoidal")
-    kw = dict(every_s=0.5, window_s=4.0, x0=rec.truth[0], calibrated_sd=False)
+    kw = dict(every_s=0.5, fit_window_s=4.0, x0=rec.truth[0], calibrated_sd=False)
     pool = RefitPool(model, 64, seed=3, **kw)
     res = filter(pool, rec.time, rec.Z)
     rb = filter(RefitRBPF(model, 64, seed=3, **kw), rec.time, rec.Z)
@@ -257,7 +265,7 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
     # by name, with its own sd factors; causal and repeatable like refit-rbpf
     f = make_filter("refit-pool", model, every_s=1.0, ess_threshold=0.3)
     assert isinstance(f, RefitPool) and f.n_particles == 512 and f.every_s == 1.0
-    np.testing.assert_array_equal(f.sd_scale, HUMAN_REVERTING.sd_scale_for("refit-pool"))
+    np.testing.assert_array_equal(f.sd_scale, sd_table("human-reverting", "refit-pool"))
     assert not np.allclose(f.sd_scale, RefitRBPF(model).sd_scale)
     cut = 163
     part = filter(RefitPool(model, 64, seed=3, **kw), rec.time[:cut], rec.Z[:cut])
@@ -313,7 +321,7 @@ def check_velocity_reversion(runs, motion):
     sd, and the +-2 sd band is short (these runs: 85 %; README: 87 % over the 10 evaluation
     runs), not asserted."""
     check_beats_c_erpf(runs, REVERTING, motion)
-    check_bands(runs, REVERTING, motion, HUMAN_REVERTING.sd_scale_for("refit-filter")[[0, 3]])
+    check_bands(runs, REVERTING, motion, sd_table("human-reverting", "refit-filter")[[0, 3]])
     if motion == "sinusoidal":
         check_paired_gain(runs, "refit-filter", REVERTING)
 
@@ -341,7 +349,7 @@ def test_refit_filter_beats_c_erpf_and_rbpf_on_arm_motion():
         check_beats_c_erpf(runs, "refit-filter", motion)
         if "rbpf" in runs:
             check_paired_gain(runs, "rbpf", "refit-filter")
-        check_bands(runs, "refit-filter", motion, HUMAN.sd_scale_for("refit-filter")[[0, 3]])
+        check_bands(runs, "refit-filter", motion, sd_table("human", "refit-filter")[[0, 3]])
 
 
 @pytest.mark.slow
@@ -371,6 +379,6 @@ def test_refit_rbpf_and_refit_pool_beat_c_erpf_on_arm_motion():
         meth, pool = "refit-rbpf+human-reverting", "refit-pool+human-reverting"
         runs = split_runs(("c-erpf", meth, pool), seeds, motion, 30.0)
         check_beats_c_erpf(runs, meth, motion)
-        check_bands(runs, meth, motion, HUMAN_REVERTING.sd_scale_for("refit-rbpf")[[0, 3]])
+        check_bands(runs, meth, motion, sd_table("human-reverting", "refit-rbpf")[[0, 3]])
         check_beats_c_erpf(runs, pool, motion)
         check_bands(runs, pool, motion, None, ranges_on_reaching=True)

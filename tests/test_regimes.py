@@ -231,25 +231,29 @@ def test_regimes_with_one_shared_q_change_nothing_but_the_stream():
     assert np.all(np.abs(a.mean(axis=0) - b.mean(axis=0)) < 4 * se + 1e-12)
 
 
-def test_regimes_carry_sd_factors_through_toml_and_reject_bad_ones(tmp_path):
-    assert HUMAN.sd_scale_for("rbpf").shape == (6,) and HUMAN.sd_scale_for("c-erpf") is None
-    r = TWO.with_sd_scale("rbpf-smoother", [1, 2, 3, 4, 5, 6])
-    np.testing.assert_array_equal(r.with_sd_scale("rbpf-smoother", [2] * 6).sd_scale_for("rbpf-smoother"), 2.0)
+def test_sd_factors_live_in_their_table_not_in_the_motion_model(tmp_path):
+    """The built-in transitions' factors come from the data file, keyed by the regime
+    model's name; a custom-named regime model has none; a layout's regime table that still
+    carries sd_scale_* keys is refused with a message saying where they went."""
+    from limbkin.calibration import sd_factors
+
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    f = sd_factors.for_method(model, "rbpf")
+    assert f.shape == (6,) and np.all(f > 0)
+    assert sd_factors.for_method(model, "c-erpf") is None
+    assert sd_factors.for_method(model, "rbpf", calibrated_sd=False) is None
+    np.testing.assert_array_equal(sd_factors.for_method(model, "rbpf", sd_factors=[2] * 6), 2.0)
+    assert sd_factors.for_method(with_regimes(LimbModel.preset("I2A"), TWO), "rbpf") is None
+    with pytest.raises(InputError, match="6 positive sd factors"):
+        sd_factors.for_method(model, "rbpf", sd_factors=[1, 2, 3])
     p = tmp_path / "s.toml"
-    p.write_text(LAYOUT + "[transition]\n" + r.as_toml() + "\n")
-    np.testing.assert_array_equal(model_from_toml(p).regimes.sd_scale_for("rbpf-smoother"), [1, 2, 3, 4, 5, 6])
-    assert model_from_toml(p).regimes.sd_scale_for("rbpf") is None
-    r2 = r.with_sd_scale("map-smoother", [3] * 6)
-    p.write_text(LAYOUT + "[transition]\n" + r2.as_toml() + "\n")
-    assert "sd_scale_map_smoother = [3, 3, 3, 3, 3, 3]" in r2.as_toml()
-    np.testing.assert_array_equal(model_from_toml(p).regimes.sd_scale_for("map-smoother"), 3.0)
-    p.write_text(LAYOUT + "[transition]\n" + r.as_toml().replace("sd_scale_rbpf_smoother", "sd_scale_ekf") + "\n")
-    with pytest.raises(InputError, match="unknown key 'sd_scale_ekf'"):
+    p.write_text(LAYOUT + "[transition]\n" + TWO.as_toml() + "\nsd_scale_rbpf = [1, 1, 1, 1, 1, 1]\n")
+    with pytest.raises(InputError, match="sd_scale_rbpf.*not part of the motion model"):
         model_from_toml(p)
-    with pytest.raises(InputError, match="6 positive factors"):
-        TWO.with_sd_scale("rbpf", [1, 2, 3])
-    with pytest.raises(InputError, match="unknown method"):
-        TWO.with_sd_scale("c-erpf", [1] * 6)
+    # the table's text round-trips
+    t = tmp_path / "t.toml"
+    t.write_text(sd_factors.format_table({"human": {"rbpf": (1.5,) * 6}}, ["header"]))
+    assert sd_factors.table(t) == {"human": {"rbpf": (1.5,) * 6}}
 
 
 def test_velocity_reversion_travels_with_the_regimes_and_the_layout(tmp_path):

@@ -21,6 +21,7 @@ import os
 import numpy as np
 
 from .batch import process_pool
+from .registry import METHODS
 from .estimators import estimate
 from .estimators.fixedlag import LAG_S
 from .metrics import evaluate
@@ -68,9 +69,11 @@ def _one(layout, method, run_seed, duration, rate, particles, backend, motion="p
     method, _, transition = method.partition("+")
     model = with_regimes(sensors, BUILTIN[transition]) if transition else sensors
     rec = simulate(sensors, duration, rate, seed=run_seed, motion=motion)
-    extra = {} if lag_s is None else {"lag_s": lag_s}     # the other methods ignore it
-    res = estimate(method, model, rec.time, rec.Z, n_particles=particles, seed=run_seed,
-                   x0=rec.truth[0], backend=backend, **extra)
+    info = METHODS[method]
+    extra = {k: v for k, v in (("lag_s", lag_s), ("backend", backend))
+             if v is not None and k in info.options}
+    res = estimate(method, model, rec.time, rec.Z, seed=run_seed, x0=rec.truth[0],
+                   n_particles=particles if info.default_particles else None, **extra)
     return evaluate(res.mean, rec.truth, res.sd)
 
 

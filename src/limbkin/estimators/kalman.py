@@ -14,15 +14,25 @@ Angles are wrapped to ]-pi, pi] after each step.  ``loglik`` is log N(z; h(x-), 
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
+from ..registry import register
 from .base import OnlineFilter
 from .gaussian import kalman_update
 from .init import N_KALMAN_INIT, initial_particles, weighted_moments
 from .results import Estimate
 
+@dataclass(frozen=True)
+class KalmanSettings:
+    """The Kalman filters have no options: their model is the whole of their settings."""
+
+
+@register("ekf", kind="online", settings=KalmanSettings, paper="§III-B",
+          summary="extended Kalman filter: the cheapest, unconstrained; a baseline")
 class EKF(OnlineFilter):
     """Extended Kalman filter on the model of §II; ``constrained=True`` gives the C-EKF."""
 
@@ -73,6 +83,8 @@ class EKF(OnlineFilter):
         return self._estimate(time, self._ll, z)
 
 
+@register("c-ekf", kind="online", settings=KalmanSettings, paper="§IV-B",
+          summary="EKF with the prediction projected into the bounds: cheap, low compute")
 class CEKF(EKF):
     """Constrained EKF: EKF with the predicted state projected into C (§IV-B)."""
 

@@ -46,14 +46,16 @@ more per distinct minimum.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..calibration.sd_factors import for_method as sd_factors_for
 from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
-from .rbpf import RBPFSmoother, _sd_scale, mixture_result
+from ..registry import register
+from .rbpf import RBPFSettings, RBPFSmoother, mixture_result
 from .results import FilterResult
 from .smoothing import ieks, neutral_split_start, smoother_prior
 
@@ -126,15 +128,34 @@ def minima_weights(J, temperature: float = 1.0):
     return w / w.sum()
 
 
+@dataclass(frozen=True)
+class MAPSettings(RBPFSettings):
+    """The MAP smoother's options: the RBPF's (its forward pass), the upper-arm angles of
+    the neutral ``split_starts``, the IEKS ``iterations`` of each start, the ``merge_tol``
+    under which two minima count as one, and the regime refinement's ``regime_rounds``
+    (0: off) and ``regime_iterations``."""
+
+    split_starts: tuple = SPLIT_STARTS
+    iterations: int = 25
+    merge_tol: float = 0.02
+    regime_rounds: int = REGIME_ROUNDS
+    regime_iterations: int = REGIME_ITERATIONS
+
+
+@register("map-smoother", kind="offline", settings=MAPSettings, particles=1024, posture=True,
+          summary="offline: MAP trajectories from several upper-arm/elbow splits; best on distal-only layouts")
 class MAPSmoother:
     """Offline: RBPF smoother, then multi-start IEKS over the upper-arm/elbow split (module doc)."""
 
     method = "map-smoother"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 split_starts=SPLIT_STARTS, iterations: int = 25, merge_tol: float = 0.02,
-                 ess_threshold: float = 0.5, backend: str = "numba", calibrated_sd: bool = True,
-                 regime_rounds: int = REGIME_ROUNDS, regime_iterations: int = REGIME_ITERATIONS):
+                 split_starts=MAPSettings.split_starts, iterations: int = MAPSettings.iterations,
+                 merge_tol: float = MAPSettings.merge_tol,
+                 ess_threshold: float = MAPSettings.ess_threshold, backend: str = MAPSettings.backend,
+                 calibrated_sd: bool = MAPSettings.calibrated_sd, sd_factors=MAPSettings.sd_factors,
+                 regime_rounds: int = MAPSettings.regime_rounds,
+                 regime_iterations: int = MAPSettings.regime_iterations):
         if int(iterations) < 1:
             raise InputError(f"iterations: expected at least 1, got {iterations}")
         self.model, self.x0 = model, x0
@@ -142,7 +163,7 @@ class MAPSmoother:
         self.split_starts = tuple(float(c) for c in split_starts)
         self.iterations, self.merge_tol = int(iterations), float(merge_tol)
         self.ess_threshold, self.backend = ess_threshold, backend
-        self.sd_scale = _sd_scale(model, self.method) if calibrated_sd else None
+        self.sd_scale = sd_factors_for(model, self.method, calibrated_sd, sd_factors)
         self.regime_rounds, self.regime_iterations = regime_settings(model, regime_rounds,
                                                                      regime_iterations)   # step 3
 

@@ -38,11 +38,13 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
 from ..model.limb import LimbModel
+from ..registry import register
 from . import reference as ref
 from . import resampling
 from .base import OnlineFilter
@@ -70,14 +72,39 @@ def _kernel_factor(cov):
         return np.diag(np.sqrt(np.clip(np.diag(cov), 0.0, None)))
 
 
+@dataclass(frozen=True)
+class ParticleSettings:
+    """The options of the point-particle filters (ERPF, C-ERPF): the resampling rule
+    (resample when ESS < ``ess_threshold`` N, by ``resampling_scheme``), the regularisation
+    kernel (``kernel``, its bandwidth times ``bandwidth_scale``) and the compute path
+    (``backend``, ``threads``)."""
+
+    ess_threshold: float = 0.5
+    resampling_scheme: str = "systematic"
+    bandwidth_scale: float = 1.0
+    kernel: str = "musso"
+    backend: str = "numba"
+    threads: int = 1
+
+
+@dataclass(frozen=True)
+class BootstrapSettings(ParticleSettings):
+    """The bootstrap filter's options: the particle filters', and whether to regularise
+    (off: the plain SIR filter)."""
+
+    regularise: bool = False
+
+
 class ParticleFilter(OnlineFilter):
     """Sequential importance resampling filter on a :class:`LimbModel` (see module doc)."""
 
     def __init__(self, model: LimbModel, n_particles: int = 3000, *, proposal: str = "ekf",
-                 constrained: bool = True, regularise: bool = True, ess_threshold: float = 0.5,
-                 resampling_scheme: str = "systematic", bandwidth_scale: float = 1.0,
-                 kernel: str = "musso",
-                 seed: int = 0, x0=None, backend: str = "numba", threads: int = 1,
+                 constrained: bool = True, regularise: bool = True,
+                 ess_threshold: float = ParticleSettings.ess_threshold,
+                 resampling_scheme: str = ParticleSettings.resampling_scheme,
+                 bandwidth_scale: float = ParticleSettings.bandwidth_scale,
+                 kernel: str = ParticleSettings.kernel, seed: int = 0, x0=None,
+                 backend: str = ParticleSettings.backend, threads: int = ParticleSettings.threads,
                  method: str | None = None):
         super().__init__(model, x0)
         if int(n_particles) < 2:
@@ -340,17 +367,26 @@ class ParticleFilter(OnlineFilter):
         return mean, cov
 
 
+@register("c-erpf", kind="online", settings=ParticleSettings, particles=3000,
+          transitions=("layout", "human"), paper="§III-C, Table 1",
+          summary="the paper's constrained extended regularised particle filter; best with sensors on both segments")
 def CERPF(model, n_particles=3000, **kw):
     """C-ERPF (Table 1 with the projection of §III-C5): the paper's proposed method."""
     return ParticleFilter(model, n_particles, proposal="ekf", constrained=True, **kw)
 
 
+@register("erpf", kind="online", settings=ParticleSettings, particles=3000,
+          transitions=("layout", "human"), paper="§IV-B",
+          summary="the ERPF without bounds: a baseline of the paper's Table 5")
 def ERPF(model, n_particles=3000, **kw):
     """ERPF: as C-ERPF without constraints (bounds at +-infinity, §IV-B)."""
     return ParticleFilter(model, n_particles, proposal="ekf", constrained=False, **kw)
 
 
+@register("bootstrap", kind="online", settings=BootstrapSettings, particles=3000,
+          transitions=("layout", "human"), paper="ref. [36]",
+          summary="bootstrap SIR filter (transition proposal): a textbook baseline")
 def Bootstrap(model, n_particles=3000, **kw):
     """Bootstrap SIR filter: transition (9) as proposal, indicator of C, no regularisation."""
-    kw.setdefault("regularise", False)
+    kw.setdefault("regularise", BootstrapSettings.regularise)
     return ParticleFilter(model, n_particles, proposal="transition", constrained=True, **kw)

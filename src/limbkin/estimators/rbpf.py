@@ -52,13 +52,16 @@ the update; a fully missing sample is a prediction only.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
+from ..calibration.sd_factors import for_method as sd_factors_for
 from ..errors import InputError
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
+from ..registry import register
 from .base import OnlineFilter, filter
 from .gaussian import minor_mode_mass, mixture_moments, sandwich, scale_cov
 from .init import N_KALMAN_INIT, initial_particles, weighted_moments
@@ -187,19 +190,38 @@ def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scal
                         regime_probs=fwd.regime_probs, minor_mode=minor)
 
 
-def _sd_scale(model: LimbModel, method: str):
-    """The sd factors (6,) the model's regimes carry for ``method`` (None without)."""
-    return None if model.regimes is None else model.regimes.sd_scale_for(method)
+@dataclass(frozen=True)
+class RBPFSettings:
+    """The RBPF's options: resample when ESS < ``ess_threshold`` N; ``backend`` numba
+    (compiled) or numpy (the reference); ``calibrated_sd`` applies the fitted sd factors
+    (:mod:`limbkin.calibration.sd_factors`), or ``sd_factors`` given explicitly."""
+
+    ess_threshold: float = 0.5
+    backend: str = "numba"
+    calibrated_sd: bool = True
+    sd_factors: tuple | None = None
 
 
+@dataclass(frozen=True)
+class RBPFSmootherSettings(RBPFSettings):
+    """The RBPF smoother's options: the RBPF's, the number of heaviest ``lineages`` smoothed
+    and the IEKS ``iterations`` along each."""
+
+    lineages: int = 4
+    iterations: int = 8
+
+
+@register("rbpf", kind="online", settings=RBPFSettings, particles=1024, posture=True,
+          summary="Rao-Blackwellised PF over hold/move regimes (each particle an EKF); use with human")
 class RBPF(OnlineFilter):
     """Regime-sampling particle filter with one (constrained) EKF per particle (module doc)."""
 
     method = "rbpf"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 ess_threshold: float = 0.5, history: bool = False, backend: str = "numba",
-                 calibrated_sd: bool = True):
+                 ess_threshold: float = RBPFSettings.ess_threshold, history: bool = False,
+                 backend: str = RBPFSettings.backend, calibrated_sd: bool = RBPFSettings.calibrated_sd,
+                 sd_factors=RBPFSettings.sd_factors):
         super().__init__(model, x0)
         if backend not in BACKENDS:
             raise InputError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -214,7 +236,7 @@ class RBPF(OnlineFilter):
         self.rng = CounterRNG(seed, "numpy")
         self._reg = RegimeSampler(model)
         # the regime model's sd calibration for this method (None: the mixture's own sd)
-        self.sd_scale = _sd_scale(model, "rbpf") if calibrated_sd else None
+        self.sd_scale = sd_factors_for(model, "rbpf", calibrated_sd, sd_factors)
         self.history = history
         self.ancestors, self.regime_paths = [], []   # per step, when history is on
         self._posture = None   # the posture prior's update: (H (N, 2, 6), angle indices, mu, sd^2)
@@ -355,6 +377,12 @@ class RBPF(OnlineFilter):
         self.P = np.tile(0.5 * (np.asarray(cov, float) + np.asarray(cov, float).T), (self.N, 1, 1))
         self.logw = np.full(self.N, -math.log(self.N))
 
+    def regime_variances(self, regimes) -> np.ndarray:
+        """Per-step transition variances (T, 6) of a regime path ``regimes`` (T, 2): each
+        link's regime's (var phi, var omega, var alpha)."""
+        q = self._reg.q
+        return np.concatenate([q[0][regimes[:, 0]], q[1][regimes[:, 1]]], axis=1)
+
     def lineage(self, j: int) -> np.ndarray:
         """Particle indices (T,) of the ancestry of final particle ``j`` (needs history)."""
         T = len(self.ancestors)
@@ -367,21 +395,25 @@ class RBPF(OnlineFilter):
         return idx
 
 
+@register("rbpf-smoother", kind="offline", settings=RBPFSmootherSettings, particles=1024,
+          posture=True, summary="offline: the RBPF, then the IEKS along its heaviest regime paths")
 class RBPFSmoother:
     """Offline: RBPF forward pass, then IEKS along the heaviest lineages (module doc)."""
 
     method = "rbpf-smoother"
 
     def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
-                 lineages: int = 4, iterations: int = 8, ess_threshold: float = 0.5,
-                 backend: str = "numba", calibrated_sd: bool = True):
+                 lineages: int = RBPFSmootherSettings.lineages,
+                 iterations: int = RBPFSmootherSettings.iterations,
+                 ess_threshold: float = RBPFSettings.ess_threshold, backend: str = RBPFSettings.backend,
+                 calibrated_sd: bool = RBPFSettings.calibrated_sd, sd_factors=RBPFSettings.sd_factors):
         if int(lineages) < 1:
             raise InputError(f"lineages: expected at least 1, got {lineages}")
         self.model, self.x0 = model, x0
         self.n_particles, self.seed = int(n_particles), seed
         self.lineages, self.iterations, self.ess_threshold = int(lineages), int(iterations), ess_threshold
         self.backend = backend
-        self.sd_scale = _sd_scale(model, "rbpf-smoother") if calibrated_sd else None
+        self.sd_scale = sd_factors_for(model, "rbpf-smoother", calibrated_sd, sd_factors)
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
         md = self.model
@@ -410,7 +442,7 @@ class RBPFSmoother:
         T = len(time)
         for j, lin in picks:
             regs = np.stack([flt.regime_paths[t][:, lin[t]] for t in range(T)])
-            q = np.concatenate([flt._reg.q[0][regs[:, 0]], flt._reg.q[1][regs[:, 1]]], axis=1)
+            q = flt.regime_variances(regs)
             X, P, _ = ieks(md, time, Z, fwd.mean, m0, P0, self.iterations, q=q, F=F)
             means.append(X)
             covs.append(P)

@@ -18,11 +18,9 @@ distribution of S^i.
 ``HUMAN`` is a 3-regime model (hold, slow, moving) fitted by :func:`limbkin.model.fit_regimes`
 to simulated protocol, reaching and sinusoidal motion (seeds 1000-1011, 50 s at 50 Hz; the
 evaluation seeds are 0-9); see the README for how it was measured and when to refit it.
-It carries sd factors for the RBPF methods and the MAP and fixed-lag smoothers
-(:attr:`Regimes.sd_scale`), fitted on seeds 1000-1003 (the fixed-lag smoother's on 1000-1011,
-the regimes' own training seeds) by :mod:`limbkin.experiments.sd_calibration`.
 ``HUMAN_REVERTING`` is the same noise on the velocity-reverting transition (kappa = 10 / s^2,
-:func:`~limbkin.model.transition.link_transition`), with sd factors of its own.
+:func:`~limbkin.model.transition.link_transition`).  The estimators' fitted sd factors for
+these models are data kept apart from them (:mod:`limbkin.calibration.sd_factors`).
 """
 from __future__ import annotations
 
@@ -83,11 +81,6 @@ def _forward_backward(L, S, p0, post):
             b[j] = c[j] / tot
 
 
-#: estimators whose reported sd a regime model may carry a calibration for
-SD_SCALE_METHODS = ("rbpf", "rbpf-smoother", "map-smoother", "lag-smoother", "refit-filter",
-                    "refit-rbpf", "refit-pool")
-
-
 @dataclass(frozen=True)
 class Regimes:
     """Per link (upper arm, forearm): variances ``q[i]`` (K_i x 3) and switching ``switch[i]``
@@ -97,18 +90,13 @@ class Regimes:
     noise goes with (:func:`~limbkin.model.transition.link_transition`; 0: constant
     acceleration); :func:`~limbkin.model.with_regimes` puts it on the model.
 
-    ``sd_scale``: optional ((method, (6 factors)), ...) for methods of ``SD_SCALE_METHODS``:
-    the factors on the standard deviations that method reports with this motion model,
-    fitted by :func:`limbkin.metrics.fit_sd_scale` on training runs (the covariance is
-    scaled as diag(s) P diag(s), correlations kept).  A fitted Gaussian-mixture motion model
-    is an approximation of real movement, and the estimators' sds inherit its error; the
-    factors correct that on average over the motion they were fitted to.
+    ``name``: the key of the estimators' sd factors for this noise
+    (:mod:`limbkin.calibration.sd_factors`).
     """
 
     q: tuple
     switch: tuple
     name: str = "custom"
-    sd_scale: tuple = ()
     kappa: tuple = (0.0, 0.0)
 
     def __post_init__(self):
@@ -130,32 +118,10 @@ class Regimes:
                 if any(not (0.0 <= v <= 1.0) for v in r) or abs(sum(r) - 1.0) > 1e-6:
                     raise InputError(f"regimes: switch_{link}: row {a}: expected probabilities "
                                      f"summing to 1, got {list(r)}")
-        sc = tuple((str(meth), tuple(float(v) for v in f)) for meth, f in self.sd_scale)
-        for meth, f in sc:
-            if meth not in SD_SCALE_METHODS:
-                raise InputError(f"regimes: sd_scale: unknown method {meth!r} (expected one of "
-                                 f"{', '.join(SD_SCALE_METHODS)})")
-            if len(f) != 6 or any(not (v > 0 and np.isfinite(v)) for v in f):
-                raise InputError(f"regimes: sd_scale_{meth.replace('-', '_')}: expected 6 positive factors")
-        object.__setattr__(self, "sd_scale", sc)
         object.__setattr__(self, "kappa", check_kappa(self.kappa, "regimes: kappa"))
         # rows as given to 1e-6 (printed tables); used exactly normalised
         s = tuple(tuple(tuple(v / sum(r) for v in r) for r in link) for link in s)
         object.__setattr__(self, "switch", s)
-
-    def with_sd_scale(self, method: str, factors) -> "Regimes":
-        """A copy carrying ``factors`` (6,) as ``method``'s sd calibration (replacing any)."""
-        from dataclasses import replace
-
-        keep = tuple((m, f) for m, f in self.sd_scale if m != method)
-        return replace(self, sd_scale=keep + ((method, tuple(float(v) for v in factors)),))
-
-    def sd_scale_for(self, method: str):
-        """The sd factors (6,) calibrated for ``method``, or None."""
-        for meth, f in self.sd_scale:
-            if meth == method:
-                return np.array(f, float)
-        return None
 
     @property
     def sizes(self) -> tuple[int, int]:
@@ -234,9 +200,7 @@ class Regimes:
         return "\n".join(["[transition.regimes]"] +
                          [f"q_{link} = {mat(self.q[i])}" for i, link in enumerate(LINKS)] +
                          [f"switch_{link} = {mat(self.switch[i])}" for i, link in enumerate(LINKS)] +
-                         ([f"kappa = [{self.kappa[0]:.8g}, {self.kappa[1]:.8g}]"] if any(self.kappa) else []) +
-                         [f"sd_scale_{meth.replace('-', '_')} = [" + ", ".join(f"{v:.6g}" for v in f) + "]"
-                          for meth, f in self.sd_scale])
+                         ([f"kappa = [{self.kappa[0]:.8g}, {self.kappa[1]:.8g}]"] if any(self.kappa) else []))
 
 
 #: Fitted by limbkin.model.fit_regimes(k=3) on simulated protocol, reaching and sinusoidal
@@ -255,34 +219,14 @@ HUMAN = Regimes(
             ((0.92113527, 0.077672218, 0.001192511),
              (0.037869753, 0.92570725, 0.036422999),
              (0.0033012985, 0.13527988, 0.86141882))),
-    name="human",
-    # sd factors (phi1, omega1, alpha1, phi2, omega2, alpha2): fitted by
-    # limbkin.experiments.sd_calibration.fit_human_sd_scale (training seeds 1000-1003,
-    # lag-smoother and the refit methods 1000-1011; map-smoother, lag-smoother and the
-    # refit methods on reaching and sinusoidal motion only, see there)
-    sd_scale=(("rbpf", (1.87242, 1.75634, 1.64531, 1.84472, 1.65194, 1.5231)),
-              ("rbpf-smoother", (2.33013, 2.40488, 1.96797, 2.4797, 2.27714, 1.8005)),
-              ("map-smoother", (1.26562, 1.482319, 1.002447, 1.270257, 1.360606, 0.974448)),
-              ("lag-smoother", (1.325266, 1.516382, 1.016919, 1.328305, 1.398817, 0.99121)),
-              ("refit-filter", (1.354232, 1.342974, 1.081331, 1.328469, 1.199171, 1.074372)),
-              ("refit-rbpf", (1.618758, 1.577145, 1.533303, 1.614351, 1.593769, 1.533973)),
-              ("refit-pool", (1.278749, 1.265807, 1.006449, 1.271816, 1.182675, 0.994049))))
+    name="human")
 
 #: ``HUMAN``'s regimes with velocity reversion kappa = 10 / s^2 on both links
 #: (:func:`~limbkin.model.transition.link_transition`): the variances and switching are HUMAN's
 #: (fitted under constant acceleration); kappa was chosen on training seeds 1000-1007 of
 #: sinusoidal motion among 0 / 4 / 10 / 25 (refit-filter phi1 0.044 / 0.039 / 0.032 / 0.046)
-#: and checked on reaching (0.084 -> 0.068); README, "Velocity reversion".  Its sd factors
-#: were fitted as HUMAN's (:mod:`limbkin.experiments.sd_calibration`), for the methods listed.
-HUMAN_REVERTING = Regimes(
-    q=HUMAN.q, switch=HUMAN.switch, name="human-reverting", kappa=(10.0, 10.0),
-    sd_scale=(("rbpf", (2.803368, 2.262722, 1.914551, 2.902168, 2.086498, 1.725212)),
-              ("rbpf-smoother", (3.190913, 2.925331, 2.018417, 2.932131, 2.695715, 1.872776)),
-              ("map-smoother", (1.111343, 1.108826, 0.917277, 1.117479, 1.063088, 0.874661)),
-              ("lag-smoother", (1.162941, 1.144107, 0.920159, 1.164276, 1.097692, 0.882665)),
-              ("refit-filter", (1.213785, 1.117834, 0.996713, 1.212166, 1.052, 0.998665)),
-              ("refit-rbpf", (1.657017, 1.730644, 1.564084, 1.677857, 1.704048, 1.506632)),
-              ("refit-pool", (1.136273, 1.059576, 0.921834, 1.132383, 0.997798, 0.905455))))
+#: and checked on reaching (0.084 -> 0.068); docs/negative-results.md.
+HUMAN_REVERTING = Regimes(q=HUMAN.q, switch=HUMAN.switch, name="human-reverting", kappa=(10.0, 10.0))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
 BUILTIN = {"human": HUMAN, "human-reverting": HUMAN_REVERTING}
@@ -290,18 +234,20 @@ BUILTIN = {"human": HUMAN, "human-reverting": HUMAN_REVERTING}
 
 def from_dict(d: dict, where: str) -> Regimes:
     keys = {f"{p}_{link}" for p in ("q", "switch") for link in LINKS}
-    optional = {f"sd_scale_{meth.replace('-', '_')}": meth for meth in SD_SCALE_METHODS}
-    extra = set(d) - keys - set(optional) - {"kappa"}
+    extra = set(d) - keys - {"kappa"}
+    moved = sorted(k for k in extra if k.startswith("sd_scale_"))
+    if moved:
+        raise InputError(f"{where}: '{moved[0]}': sd factors are not part of the motion model any "
+                         f"more; pass them to the estimator (the sd_factors option)")
     if extra:
         raise InputError(f"{where}: unknown key '{sorted(extra)[0]}' (expected "
-                         f"{', '.join(sorted(keys | set(optional) | {'kappa'}))})")
+                         f"{', '.join(sorted(keys | {'kappa'}))})")
     missing = keys - set(d)
     if missing:
         raise InputError(f"{where}: missing key '{sorted(missing)[0]}'")
     try:
         return Regimes(q=(d["q_upper"], d["q_forearm"]), switch=(d["switch_upper"], d["switch_forearm"]),
-                       name=where, sd_scale=tuple((meth, d[k]) for k, meth in optional.items() if k in d),
-                       kappa=d.get("kappa", (0.0, 0.0)))
+                       name=where, kappa=d.get("kappa", (0.0, 0.0)))
     except (TypeError, ValueError) as e:
         raise InputError(f"{where}: expected arrays of numbers ({e})") from None
     except InputError as e:

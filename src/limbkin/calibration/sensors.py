@@ -32,10 +32,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from .errors import InputError
-from .model import LimbModel
-from .model.kinematics import rotate
-from .reference import time_offset
+from ..errors import InputError
+from ..model import LimbModel
+from ..model.kinematics import rotate
+from ..reference import time_offset
 
 
 @dataclass(frozen=True)
@@ -239,9 +239,10 @@ def _toml_value(v):
 
 
 def calibrate_sd(model: LimbModel, recordings, methods=("rbpf", "rbpf-smoother"), seed: int = 0,
-                 x0_from_reference: bool = False, seeds=None) -> LimbModel:
-    """The model with its regimes carrying sd factors for ``methods``, fitted on
-    ``recordings`` ((time, Z, reference X) triples, reference NaN where unknown).
+                 x0_from_reference: bool = False, seeds=None) -> dict:
+    """The sd factors of ``methods`` on ``model``, {method: (6 factors)}, fitted on
+    ``recordings`` ((time, Z, reference X) triples, reference NaN where unknown); pass one
+    to an estimator as its ``sd_factors`` option (:mod:`limbkin.calibration.sd_factors`).
 
     Each method runs with its raw (uncalibrated) sd; the standardised errors
     |estimate - reference| / sd of all recordings, pooled, give the factor per state
@@ -249,13 +250,13 @@ def calibrate_sd(model: LimbModel, recordings, methods=("rbpf", "rbpf-smoother")
     from the reference's first row (as the simulation study does).  Recording k runs with
     seed ``seeds[k]`` if given, else ``seed + k``.
     """
-    from .estimators import estimate
-    from .metrics import errors, fit_sd_scale
+    from ..estimators import estimate
+    from ..metrics import errors, fit_sd_scale
 
     if model.regimes is None:
         raise InputError("calibrate_sd: the model has no transition regimes (use --transition human "
                          "or a layout with [transition.regimes])")
-    regimes = model.regimes
+    out = {}
     for meth in methods:
         ratios = []
         for k, (t, Z, X) in enumerate(recordings):
@@ -265,5 +266,5 @@ def calibrate_sd(model: LimbModel, recordings, methods=("rbpf", "rbpf-smoother")
                            x0=X[0] if x0_from_reference else None)
             with np.errstate(invalid="ignore", divide="ignore"):
                 ratios.append(np.abs(errors(res.mean, X)) / res.sd)
-        regimes = regimes.with_sd_scale(meth, fit_sd_scale(np.concatenate(ratios)))
-    return replace(model, regimes=regimes)
+        out[meth] = tuple(float(v) for v in fit_sd_scale(np.concatenate(ratios)))
+    return out
