@@ -36,7 +36,10 @@ def test_simulate_estimate_evaluate_plot(tmp_path):
 def test_every_method_and_init_from(tmp_path, method):
     rec, truth, est = (tmp_path / n for n in ("rec.csv", "truth.csv", "est.csv"))
     main(["simulate", "--layout", "IAG", "--duration", "5", "-o", str(rec), "--truth", str(truth)])
-    assert main(["estimate", str(rec), "--layout", "IAG", "--method", method, "--particles", "200",
+    from limbkin.registry import METHODS
+
+    particles = ["--particles", "200"] if METHODS[method].default_particles else []
+    assert main(["estimate", str(rec), "--layout", "IAG", "--method", method, *particles,
                  "--init-from", str(truth), "-o", str(est)]) == 0
     rows = est.read_text().splitlines()
     assert len(rows) == 251
@@ -309,7 +312,8 @@ def test_the_velocity_reverting_transition_from_the_command_line(tmp_path):
     assert np.max(np.abs(read_states(est)[1] - rb)) > 1e-4
     p = run("estimate", rec, "--method", "c-erpf", "--transition", "human-reverting", "--particles", "64",
             "-o", est)
-    assert p.returncode == 2 and "c-erpf: " in p.stderr and "kappa" in p.stderr and "Traceback" not in p.stderr
+    assert p.returncode == 2 and "'c-erpf' does not take transition 'human-reverting'" in p.stderr
+    assert "Traceback" not in p.stderr
     out = tmp_path / "r.json"
     assert main(["reproduce", "--table", "5", "--runs", "1", "--duration", "4", "--workers", "1",
                  "--motion", "sinusoidal", "--methods", "c-ekf+human-reverting", "--json", str(out)]) == 0

@@ -147,7 +147,6 @@ class GatedAnswers(NamedTuple):
 
 
 @register("refit-rbpf", kind="online", settings=GatedSettings, particles=RBPF_PARTICLES, posture=True,
-          transitions=("human", "human-reverting"),
           summary="online: an RBPF re-anchored by the fixed-lag solves where their split disagrees")
 class RefitRBPF(OnlineFilter):
     """``refit-rbpf``: an RBPF gated by the refit filter's solves (online, each sample at once).
@@ -214,7 +213,6 @@ class RefitRBPF(OnlineFilter):
 
 
 @register("refit-pool", kind="online", settings=GatedSettings, particles=RBPF_PARTICLES, posture=True,
-          transitions=("human", "human-reverting"),
           summary="online: the equal-weight pool of refit-filter's and refit-rbpf's answers; best online")
 class RefitPool(OnlineFilter):
     """``refit-pool``: the equal-weight pool of ``refit-filter``'s and ``refit-rbpf``'s

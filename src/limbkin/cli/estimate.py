@@ -1,0 +1,117 @@
+"""The estimating commands: estimate, batch, methods."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .. import registry
+from ..api import DEFAULT_OFFLINE_WINDOW
+from ..errors import InputError
+from .common import estimator_args, estimator_options, fmt, positive_int, window
+from .common import progress as _progress
+
+
+def add_parsers(sub) -> dict:
+    """Add this group's commands to ``sub``; returns {name: function}."""
+    e = sub.add_parser("estimate", help="reconstruct the kinematics from a recording", **fmt(
+        "Estimate angle, angular velocity and acceleration of both segments, with standard "
+        "deviations, sample by sample."))
+    e.add_argument("recording", help="recording CSV: time (s), then NAME_x, NAME_y (m/s^2) per "
+                   "accelerometer and NAME (rad/s) per gyroscope")
+    estimator_args(e, "random seed of the filter (default 0)")
+    e.add_argument("--ess-threshold", type=float, default=None,
+                   help="particle methods: resample when ESS < this fraction of the particles")
+    e.add_argument("--resampling", default=None,
+                   help="erpf, c-erpf, bootstrap: systematic | multinomial | stratified | residual")
+    e.add_argument("--backend", default=None, help="numba (compiled, default) | numpy (reference)")
+    e.add_argument("--init-from", help="truth CSV whose first row is the initial state x0; "
+                   "without it the prior uses no ground truth (at rest, posture from the first sample)")
+    e.add_argument("-o", "--output", required=True, help="estimate CSV to write")
+
+    bt = sub.add_parser("batch", help="reconstruct many recordings at once on all cores", **fmt(
+        "Estimate several recordings together (one filter per recording, spread over the "
+        "cores); the k-th recording uses seed SEED + k, and each result is identical to "
+        "running `limbkin estimate` on it alone with that seed."))
+    bt.add_argument("recordings", nargs="+", help="recording CSVs (same layout)")
+    estimator_args(bt, "seed of the first recording (default 0)")
+    bt.add_argument("--workers", type=positive_int, help="parallel filters (default: all cores)")
+    bt.add_argument("-o", "--outdir", required=True,
+                    help="folder for the estimates (NAME.est.csv for each NAME.csv)")
+
+    sub.add_parser("methods", help="list the methods, their options and the recommended ones", **fmt(
+        "Print the method registry: name, kind (online / lagged / offline), the transitions it "
+        "takes, its default particle count, whether it uses a posture prior, when to use it, its "
+        "options with their defaults, and the method each mode uses per sensor group."))
+    return {"estimate": cmd_estimate, "batch": cmd_batch, "methods": cmd_methods}
+
+
+def run_estimate(recording, layout, out, *, mode="offline", method=None, transition=None,
+                 particles=None, seed=0, init_from=None, window_s="auto", **opts):
+    """Read, estimate (the mode's recommended method, or ``method``) and write; returns the
+    result."""
+    from ..api import choose, estimate, read_recording
+    from ..io import read_initial_state, write_estimate
+
+    rec = read_recording(recording, layout)
+    name, tr = choose(rec.model, mode, method, transition)
+    if rec.model.posture is not None and not registry.METHODS[name].posture:
+        print(f"limbkin: note: {name} does not use the layout's posture prior "
+              f"(only {', '.join(registry.names(posture=True))} do)", file=sys.stderr)
+    x0 = read_initial_state(init_from) if init_from else None
+    res = estimate(rec, mode, method=name, transition=tr, n_particles=particles, seed=seed, x0=x0,
+                   window_s=window_s, progress=_progress(len(rec.time), name), **opts)
+    write_estimate(out, res)
+    return res
+
+def cmd_estimate(a):
+    res = run_estimate(a.recording, a.layout, a.output, mode=a.mode, method=a.method,
+                       transition=a.transition, particles=a.particles, seed=a.seed,
+                       init_from=a.init_from, window_s=window(a), **estimator_options(a))
+    extra = ""
+    if res.is_particle:
+        extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
+                 f"{res.resampled.mean():.0%} of samples")
+        if res.collapsed.any():
+            extra += f"; {res.collapsed.sum()} samples collapsed (flagged)"
+    if res.n_missing.any():
+        extra += f"; {int((res.n_missing > 0).sum())} samples with missing channels (flagged)"
+    print(f"wrote {a.output} ({len(res.time)} samples, {res.method}{extra}; "
+          f"log-likelihood {res.loglik:.1f})")
+
+def cmd_batch(a):
+    from ..api import choose, read_recording, with_transition
+    from ..batch import run_batch
+    from ..io import write_estimate
+
+    outdir = Path(a.outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    names = [Path(r).stem for r in a.recordings]
+    if len(set(names)) != len(names):
+        raise InputError("batch: recordings must have distinct file names (outputs are NAME.est.csv)")
+    recs = [read_recording(r, a.layout) for r in a.recordings]
+    method, tr = choose(recs[0].model, a.mode, a.method, a.transition)
+    jobs = [(with_transition(r.model, tr), r.time, r.Z) for r in recs]
+    prog = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
+    w = window(a)
+    if w == "auto":
+        w = DEFAULT_OFFLINE_WINDOW if registry.METHODS[method].kind == "offline" else None
+    results = run_batch(jobs, method, n_particles=a.particles, seed=a.seed, workers=a.workers,
+                        progress=prog, window_s=w, **estimator_options(a))
+    for name, res in zip(names, results):
+        write_estimate(outdir / f"{name}.est.csv", res)
+    print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "
+          f"{a.seed}..{a.seed + len(results) - 1})")
+
+def cmd_methods(a):
+    from ..api import MODES, recommend
+
+    print(registry.method_table())
+    print("\nrecommended (limbkin estimate --mode MODE):")
+    for layout in ("DA", "I2A"):
+        for mode in MODES:
+            r = recommend(layout, mode)
+            print(f"  {layout:<4}{mode:<8}{r.method} + {r.transition}: {r.why} ({r.evidence})")
