@@ -3,25 +3,23 @@
 numba compiles for the host's processor model with the host's instruction-set features.  On
 Intel processors with AVX-512 whose LLVM tuning prefers 256-bit vectors (Ice Lake, Rocket
 Lake, Sapphire Rapids server models) the loop vectoriser then uses 256-bit registers,
-although 512-bit ones are there; limbkin's particle loops run faster with 512-bit vectors.
-Measured on a 2-core Xeon VM reporting "rocketlake" (C-ERPF, I2A, 3000 particles, one
-thread; ``limbkin bench`` and README "Speed"):
-
-* host model and features (256-bit vectors): 10.4-10.9 M particle-steps/s, RBPF step 2.69 ms;
-* model ``haswell`` with the host's features (512-bit vectors): 13.7-14.5 M, RBPF 1.6-2.1 ms;
-* true AVX2 code (``haswell`` and only its features): 7.4 M.
+although 512-bit ones are there; limbkin's particle loops run faster with 512-bit vectors
+(and slower still as true AVX2 code, ``haswell`` with only its own features).
 
 numba passes the host's feature list whatever model is named (``NUMBA_CPU_FEATURES`` unset),
 so naming ``haswell`` changes the tuning -- ``haswell`` has no 256-bit preference -- and
 keeps AVX-512 enabled.  So where the host has AVX-512 and the user has chosen neither model
-nor features, limbkin sets ``NUMBA_CPU_NAME=haswell``.  (An earlier version of this note
-called that "AVX2 code"; the generated loops use 512-bit AVX-512 registers.)
+nor features, limbkin sets ``NUMBA_CPU_NAME=haswell``; the generated loops then use 512-bit
+AVX-512 registers.
 
 This sets ``NUMBA_CPU_NAME`` for the whole process, so it also applies to other numba code
 compiled in it; it takes effect only if numba is not yet imported when limbkin is.  Opt
 out with ``LIMBKIN_NUMBA_CPU=host`` (or choose any numba target by setting
 ``NUMBA_CPU_NAME`` / ``NUMBA_CPU_FEATURES`` yourself).  numba keeps a separate cache per
 target, so switching recompiles once.
+
+Evidence: docs/negative-results.md ("Speed"); time your own host with
+``python benchmarks/bench.py`` (benchmarks/README.md).
 """
 from __future__ import annotations
 

@@ -2,9 +2,9 @@
 (four methods on I2A), our numbers beside the published ones.
 
 Rows ``METHOD+human`` (beyond the paper) run on the human-motion transition, rows
-``METHOD+human-reverting`` on its velocity-reverting form (README, "Velocity reversion").  Particle
-counts: ``particles`` for every particle method, else each method's default (3000; 1024
-for the RBPF methods).
+``METHOD+human-reverting`` on its velocity-reverting form (docs/methods.md,
+"`human-reverting`: the same with velocity reversion").  Particle counts: ``particles``
+for every particle method, else each method's default (3000; 1024 for the RBPF methods).
 
 Protocol (§IV-C): for each run r = 0 .. runs-1, one simulated protocol recording with motion
 seed ``seed + r`` (50 s at 50 Hz, sensors of Table 3), seen through every configuration;

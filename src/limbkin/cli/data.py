@@ -13,7 +13,7 @@ def add_parsers(sub) -> dict:
     """Add this group's commands to ``sub``; returns {name: function}."""
     cv = sub.add_parser("convert", help="read a raw export through a layout's mapping, write a recording CSV",
                         **fmt("Read another system's CSV/TSV through the [recording] mapping of a "
-                               "layout .toml (columns, signs, units, tilt, resampling; see README) and "
+                               "layout .toml (columns, signs, units, tilt, resampling; see docs/conventions.md) and "
                                "write the recording CSV of the core format, with a repair report."))
     cv.add_argument("raw", help="raw CSV/TSV export")
     cv.add_argument("--layout", required=True, help="layout .toml with a [recording] table")

@@ -4,45 +4,42 @@ With the accelerometers on the forearm only (I2A), the forearm's own motion (its
 angle phi1 + phi2, rate and acceleration) is well observed; how that angle splits into the
 upper arm phi1 and the elbow phi2 is observed only through the elbow joint's acceleration.
 The MAP cost J of :mod:`limbkin.estimators.smoothing` then has one local minimum per
-plausible split, and a Gauss-Newton fit (IEKS) stays in the basin it starts in.  Measured on
-simulated sinusoidal arm motion (README, "Upper-arm/elbow split"): started from the RBPF
-smoother's answer the IEKS ends in a wrong basin (phi1 0.5 off), started from a split with
-the upper arm held still it reaches the truth's basin, and the lower J tells which is which.
+plausible split, and a Gauss-Newton fit (IEKS) stays in the basin it starts in.
 
 :class:`MAPSmoother` therefore:
 
 1. runs the RBPF smoother (:class:`~limbkin.estimators.rbpf.RBPFSmoother`) over the
    recording (regime-sampling forward pass, IEKS along the heaviest lineages);
 2. fits the IEKS under one transition covariance -- the model's ``Q`` (for a model with
-   regimes, their moment-matched mixture, :meth:`Regimes.mixture_q`; the HUMAN mixture is
-   within 2 % of the ML Q of the training motion on the upper arm, 20-40 % looser on the
-   forearm) -- from K + 1 starts: the RBPF
-   smoother's mean, and the "neutral splits" of
+   regimes, their moment-matched mixture, :meth:`Regimes.mixture_q`) -- from K + 1 starts:
+   the RBPF smoother's mean, and the "neutral splits" of
    :func:`~limbkin.estimators.smoothing.neutral_split_start` (its forearm kept, the upper
    arm held still at phi1 = c for each c of ``split_starts``);
 3. keeps the distinct minima (two trajectories whose phi1 differ by less than ``merge_tol``
    rad on average are one minimum) and, for a model with regimes, refits them under each
    step's own Q, the regimes' posterior along the best minimum
    (:func:`refine_under_regimes`; ``regime_rounds`` = 1 round of ``regime_iterations`` = 5;
-   0 turns it off): measured on the evaluation seeds 0-9, phi1 0.041 -> 0.036 on reaching,
-   0.044 -> 0.040 on sinusoidal motion and 0.085 -> 0.076 on the protocol (training seeds
-   1000-1009: 0.034 -> 0.030 and 0.026 -> 0.025);
+   0 turns it off);
 4. weights the distinct minima by the posterior density at each,
    exp(-J): a minimum 10 units of J above the best carries e^-10 of its mass.  Not by the
    Laplace evidence (density times the volume of the Gauss-Newton covariance): along the
-   weakly observed split that volume is large exactly where the data say little; measured
-   over 10 seeds (README) it was worse on reaching (phi1 0.061 against 0.041), the same on
-   sinusoidal motion and better only on the stop-and-go protocol (0.070 against 0.085;
-   these figures from before step 3);
+   weakly observed split that volume is large exactly where the data say little;
 5. reports the mixture of the minima (means; Laplace covariances plus the spread of the
    means), ``minor_mode`` = the mass away from the heaviest minimum where they disagree on
-   phi1 (:func:`~limbkin.estimators.gaussian.minor_mode_mass`), and, where the regime model
-   carries them, the calibrated sd (``Regimes.sd_scale`` for ``map-smoother``).
+   phi1 (:func:`~limbkin.estimators.gaussian.minor_mode_mass`), and, where there are factors
+   for the model's regimes, the calibrated sd (``map-smoother``'s entry of
+   :mod:`limbkin.calibration.sd_factors`).
 
-Same seed, same output (the RBPF pass is the only random part).  It needs a transition
-fitted to movement: under the paper's loose Q the MAP trajectory is itself wrong (README).
-Cost: the RBPF smoother plus (K + 1) x ``iterations`` RTS passes, and ``regime_iterations``
-more per distinct minimum.
+Why: on slow continuous motion the RBPF smoother's answer sits in a wrong basin, while a
+start with the upper arm held still reaches the truth's basin, and the lower J tells the two
+apart.  It needs a transition fitted to movement: under the paper's loose Q the MAP
+trajectory is itself wrong.
+
+Same seed, same output (the RBPF pass is the only random part).  Cost: the RBPF smoother
+plus (K + 1) x ``iterations`` RTS passes, and ``regime_iterations`` more per distinct
+minimum.
+
+Evidence: docs/negative-results.md ("The MAP smoother's search and weights").
 """
 from __future__ import annotations
 
@@ -109,9 +106,9 @@ def refine_under_regimes(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
     moment-matched Q lets the upper-arm/elbow split drift while the upper arm holds still,
     since it allows a movement's change of acceleration at every step, and holds a fast
     movement back; under each step's own Q a hold keeps the split the movement before it
-    set.  Measured (README, "The upper-arm/elbow split"): ``map-smoother`` phi1 0.041 ->
-    0.036 on reaching and 0.044 -> 0.040 on sinusoidal motion, ``lag-smoother`` 0.052 ->
-    0.041 and 0.046 -> 0.043 (2 s late).  The search for the minima stays under one Q."""
+    set.  The search for the minima stays under one Q.
+
+    Evidence: docs/negative-results.md ("The regime refinement")."""
     for _ in range(int(rounds)):
         q = regimes.posterior_q(minima[1][0])
         minima = distinct_minima([ieks(model, time, Z, X, m0, P0, iterations, q=q, F=F)

@@ -35,11 +35,12 @@ the answer is the mixture of these smoothed trajectories (Laplace covariances) w
 the final weights.
 
 **Calibrated sd**: the mixture's covariance is only as honest as the motion model; where
-the regime model carries sd factors for the method (:attr:`Regimes.sd_scale`, the built-in
-``HUMAN`` does), the reported covariance is diag(s) P diag(s) (``calibrated_sd=False``:
-the raw mixture).  The factors are fitted by :func:`limbkin.metrics.fit_sd_scale` on
-training runs so that the +-1 sd and +-2 sd bands hold the truth 68 % and 95 % of the time
-on average; the means, weights and ``minor_mode`` are unchanged.
+there are sd factors for the model's regimes and the method
+(:mod:`limbkin.calibration.sd_factors`; the built-in ``HUMAN`` has them), the reported
+covariance is diag(s) P diag(s) (``calibrated_sd=False``: the raw mixture).  The factors
+are fitted by :func:`limbkin.metrics.fit_sd_scale` on training runs so that the +-1 sd and
++-2 sd bands hold the truth 68 % and 95 % of the time on average; the means, weights and
+``minor_mode`` are unchanged.
 
 Backends: ``numba`` (default; the per-particle covariance prediction and EKF update
 written out in compiled loops) and ``numpy`` (batched ``numpy.linalg``, the reference):

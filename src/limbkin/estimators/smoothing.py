@@ -33,10 +33,11 @@ penalty (pseudo-observations x_t,i = bound of variance ``s_C = 1e-6`` for the co
 outside C at the linearisation point).  The transition variances may vary per step
 (``q`` (T, 6)): the RBPF smoother (:mod:`limbkin.estimators.rbpf`) fits each sampled regime
 path that way.  The cost surface has local minima (the upper-arm/elbow split of I2A is
-weakly observed), so a good start matters: started from a C-ERPF pass under one Q it did
-not beat C-ERPF (README, "Upper-arm/elbow split"); started from the RBPF's means with a
-regime path it does.  The reported covariance is the Laplace approximation: the RTS
-covariance of the last linearisation (no damping terms).
+weakly observed), so a good start matters: the RBPF's means with a regime path, or the
+neutral splits of :func:`neutral_split_start`.  The reported covariance is the Laplace
+approximation: the RTS covariance of the last linearisation (no damping terms).
+
+Evidence: docs/negative-results.md ("Transition and noise models for the paper's filters").
 """
 from __future__ import annotations
 
@@ -113,12 +114,10 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     the RBPF's in-place sandwich (:func:`limbkin.estimators.gaussian.sandwich`); the backward
     gain G = P_t F^T (P-_{t+1})^-1 by a Cholesky factorisation of P-_{t+1} (LAPACK's solve
     if it is not numerically positive definite), with F P_t the product the prediction
-    formed on the way (kept per sample, not formed again).
-    Measured (1500 samples, 4 channels and 6 pseudo-observations per sample): 1.2 us per
-    sample against 15 us for the same pass written with NumPy's small-matrix operations
-    (allocation-bound), whose means it matched to 1e-14 there; over whole runs the
-    ``lag-smoother`` answers moved by up to 6e-7 rad (the IEKS's accept / reject steps
-    amplify round-off).  tests/test_smoothing.py compares it with a textbook RTS smoother.
+    formed on the way (kept per sample, not formed again).  Why loops: the same pass
+    written with NumPy's small-matrix operations is allocation-bound.
+
+    Evidence: tests/test_smoothing.py (compared with a textbook RTS smoother).
     """
     T, m = Y.shape
     Pp = np.empty((T, 6, 6))
@@ -320,7 +319,8 @@ def neutral_split_start(model: LimbModel, X, phi1: float):
     Why: under I2A the forearm's own motion is well observed, its split into upper arm and
     elbow is not, and the MAP cost has a local minimum per split.  A start that keeps the
     observed part and guesses the split lets the Gauss-Newton iterations reach a basin the
-    filter's own means never visit (README, "Upper-arm/elbow split").
+    filter's own means never visit.  See docs/methods.md ("The shared core: the iterated
+    extended Kalman smoother (IEKS)").
     """
     X = np.asarray(X, float)
     psi = X[:, 0] + X[:, 3]

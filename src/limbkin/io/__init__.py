@@ -1,4 +1,4 @@
-"""Data readers and writers (the public file formats of the README)."""
+"""Data readers and writers (the public file formats of docs/conventions.md)."""
 from .csvfiles import (SD_NAMES, estimate_frame, read_initial_state, read_recording, read_states,
                        write_estimate, write_recording, write_truth)
 

@@ -6,9 +6,10 @@ N(0, Q) draws, so the maximum-likelihood estimate of a diagonal Q is the mean of
 residuals, component by component (angle residuals wrapped to ]-pi, pi]).  Steps where
 either state has a non-finite entry are left out; several recordings are pooled.
 
-Measured use (README, "Upper-arm/elbow split"): on simulated reaching the fitted Q is some
-five orders of magnitude tighter than the paper's on the angles; the particle filters lose
-track under it, the offline IEKS smoother can use it.
+Why: a Q fitted to arm motion is far tighter than the paper's on the angles, which the
+offline IEKS smoother can use and the particle filters cannot (they lose track under it).
+
+Evidence: docs/negative-results.md ("Transition and noise models for the paper's filters").
 """
 from __future__ import annotations
 

@@ -215,7 +215,7 @@ class LimbModel:
         acceleration, or with :attr:`kappa` the velocity-reverting one
         (:func:`~limbkin.model.transition.link_transition`).  The filters ask for it at every step, and a recording's
         steps are mostly equal, so the last step's matrix is kept and returned again (the
-        callers only read it): 0.3 us instead of 22 us."""
+        callers only read it) instead of being built anew."""
         hit = self._cache.get("F")
         if hit is None or hit[0] != dt:
             hit = self._cache["F"] = (dt, transition_matrix(dt, self.kappa))
@@ -302,7 +302,8 @@ def _unknown(d: dict, allowed: set, where: str):
 
 
 def model_from_toml(path: str | Path) -> LimbModel:
-    """Read a layout TOML file (format in the README); every error names file and key."""
+    """Read a layout TOML file (format in docs/conventions.md, "Layout TOML"); every error
+    names file and key."""
     path = Path(path)
     try:
         doc = tomllib.loads(path.read_text())

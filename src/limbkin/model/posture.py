@@ -2,9 +2,9 @@
 
 With the accelerometers on the distal segment only (IAG, IA, I2A) the split of the forearm's
 absolute angle into the upper-segment angle phi1 and the joint angle phi2 is weakly
-observed; on recordings whose sensor model is poor (the RepoIMU pendulum: calibrated
-accelerometer noise 0.78 (m/s^2)^2, README) the MAP trajectory under the transition alone
-puts the split far from the reference.  A posture prior says where the angles usually are:
+observed; on recordings whose sensor model is poor (such as the RepoIMU pendulum's) the MAP
+trajectory under the transition alone puts the split far from the reference.  A posture
+prior says where the angles usually are:
 
     phi1_t ~ N(mu1, sd1^2),   phi2_t ~ N(mu2, sd2^2)      at every sample t,
 
@@ -18,10 +18,11 @@ forward pass of both smoothers) as a second EKF update per sample by the same
 pseudo-observations, and the MAP fits of ``rbpf-smoother`` (along its lineages) and
 ``map-smoother``.  The point-particle filters and the EKF / C-EKF do not use it.
 
-Measured (README): on the pendulum's IAG / IA it turns the new methods from worse than
-C-ERPF into better; on simulated arm motion (prior fitted to training motions) it helped the
-online RBPF on sinusoidal motion and hurt it on reaching, so the built-in ``human``
-transition carries none.
+Why opt-in: where the data do not pin the split down, the prior supplies where this limb
+spends its time; on motion that ranges farther than the reference it pulls the estimates
+back, so the built-in ``human`` transition carries none.
+
+Evidence: docs/negative-results.md ("The posture prior on free arm motion").
 """
 from __future__ import annotations
 

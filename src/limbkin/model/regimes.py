@@ -16,11 +16,13 @@ initial prior) use the moment-matched Q = sum_k pi^i_k q^i_k, with pi^i the stat
 distribution of S^i.
 
 ``HUMAN`` is a 3-regime model (hold, slow, moving) fitted by :func:`limbkin.model.fit_regimes`
-to simulated protocol, reaching and sinusoidal motion (seeds 1000-1011, 50 s at 50 Hz; the
-evaluation seeds are 0-9); see the README for how it was measured and when to refit it.
+to simulated protocol, reaching and sinusoidal training motion, never the evaluation runs.
 ``HUMAN_REVERTING`` is the same noise on the velocity-reverting transition (kappa = 10 / s^2,
 :func:`~limbkin.model.transition.link_transition`).  The estimators' fitted sd factors for
 these models are data kept apart from them (:mod:`limbkin.calibration.sd_factors`).
+
+See docs/methods.md ("`human`: hold / slow / moving regimes") for how the estimators use them
+and when to refit them.
 """
 from __future__ import annotations
 
@@ -39,8 +41,8 @@ LINKS = ("upper", "forearm")
 def _forward_backward(L, S, p0, post):
     """Posterior marginals of a Markov chain (switching S, r_0 ~ p0) given per-step
     likelihoods L (T, K), into ``post`` (T, K): the normalised forward a_t and backward
-    b_t recursions of :meth:`Regimes.posteriors` (compiled loops: 0.5 ms for both links
-    of a 1500-step window, 24 ms as NumPy row operations)."""
+    b_t recursions of :meth:`Regimes.posteriors`, written as compiled loops rather than
+    NumPy row operations per step."""
     T, K = L.shape
     a = np.empty((T, K))
     p = p0.copy()
@@ -158,19 +160,16 @@ class Regimes:
             P(r_t = k | X) prop. to a_t(k) b_t(k).
 
         Only the accelerations' increments: a MAP trajectory's angle and rate residuals are
-        shrunk to almost nothing by their tiny variances (1e-13 rad^2 per step while holding)
-        and would say "hold" whatever the limb did.  A step whose d_t is not finite (a
-        reference with gaps) carries no evidence: its likelihood is 1 for every regime.
+        shrunk to almost nothing by their tiny variances while holding and would say "hold"
+        whatever the limb did.  A step whose d_t is not finite (a reference with gaps)
+        carries no evidence: its likelihood is 1 for every regime.
         Returns two arrays (T, K_i).
 
         The E step uses the point increments d_t^2, not E[d_t^2] = d_t^2 + Var(d_t) under
-        the state's posterior: measured with the variance added (from the smoother's lag-one
-        cross-covariances), the refinement's gain on arm motion was mostly lost
-        (``lag-smoother --lag 0`` phi1 0.079 / 0.075 on reaching / sinusoidal evaluation
-        seeds, against 0.072 / 0.072 with d_t^2 and 0.082 / 0.076 without the refinement),
-        while on the RepoIMU pendulum it removed the refinement's loss there (IA,
-        ``map-smoother`` with the posture prior, three trials: within 0.0005 of no refinement
-        on phi1, where d_t^2 lost 0.006-0.013; README).
+        the state's posterior: the point increments' pull towards the tight regimes is what
+        pays where an arm holds still.
+
+        Evidence: docs/negative-results.md ("The regime refinement").
         """
         X = np.asarray(X, float)
         out = []
@@ -204,7 +203,7 @@ class Regimes:
 
 
 #: Fitted by limbkin.model.fit_regimes(k=3) on simulated protocol, reaching and sinusoidal
-#: motion, seeds 1000-1011, 50 s at 50 Hz (tests/test_regimes.py re-fits and compares).
+#: training motion (tests/test_regimes.py re-fits and compares).
 #: Regimes per link: 0 hold, 1 slow, 2 moving.
 HUMAN = Regimes(
     q=(((6.9212868e-14, 5.389102e-09, 5.2659183e-05),
@@ -223,9 +222,8 @@ HUMAN = Regimes(
 
 #: ``HUMAN``'s regimes with velocity reversion kappa = 10 / s^2 on both links
 #: (:func:`~limbkin.model.transition.link_transition`): the variances and switching are HUMAN's
-#: (fitted under constant acceleration); kappa was chosen on training seeds 1000-1007 of
-#: sinusoidal motion among 0 / 4 / 10 / 25 (refit-filter phi1 0.044 / 0.039 / 0.032 / 0.046)
-#: and checked on reaching (0.084 -> 0.068); docs/negative-results.md.
+#: (fitted under constant acceleration); kappa was chosen on training runs, see
+#: docs/negative-results.md ("Velocity reversion: the rate κ, and where to use it").
 HUMAN_REVERTING = Regimes(q=HUMAN.q, switch=HUMAN.switch, name="human-reverting", kappa=(10.0, 10.0))
 
 #: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
