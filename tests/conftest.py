@@ -1,4 +1,5 @@
-"""Shared fixtures.  Tests are grouped by topic: model, estimators, simulation, io, cli."""
+"""Shared fixtures.  Tests mirror the package: model/, estimators/, simulate/, io/, calibration/,
+cli/, and the whole-package checks here; helpers shared between test modules are in helpers/."""
 import sys
 from pathlib import Path
 
@@ -11,6 +12,13 @@ from limbkin.model import LimbModel
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+# the tests folder itself, so that the tests in every subfolder import the shared helpers
+# (``from helpers.linear import ...``) and these fixtures (``from conftest import ...``)
+TESTS = Path(__file__).resolve().parent
+if str(TESTS) not in sys.path:
+    sys.path.insert(0, str(TESTS))
+pytest.register_assert_rewrite("helpers")
 
 
 @pytest.fixture(params=["D2A", "DA", "IAG", "I2A"])

@@ -17,9 +17,9 @@ from limbkin.model.kinematics import wrap_angle
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
-from test_linear_gaussian import KAPPA, X0, gyro_model, simulate_linear
-from test_rbpf import split_runs
-from test_smoothing import loose_box, textbook_rts
+from helpers.linear import KAPPA, X0, gyro_model, simulate_linear
+from helpers.runs import check_rejects_bad_samples, split_runs
+from helpers.textbook import loose_box, textbook_rts
 
 
 def _wrapped(d):
@@ -160,16 +160,6 @@ def test_lag_smoother_rejects_bad_settings():
     with pytest.raises(InputError, match="lag_s seconds late"):
         make_filter("lag-smoother", m)
     check_rejects_bad_samples(FixedLagSmoother(m).push, m.n_obs)
-
-
-def check_rejects_bad_samples(feed, n_obs):
-    """``feed(z, time)`` of a fresh streaming estimator: an observation of the wrong length
-    and a time that does not increase are user errors (InputError naming them)."""
-    with pytest.raises(InputError, match="observation has 3 values"):
-        feed(np.zeros(3), 0.0)
-    feed(np.zeros(n_obs), 0.0)
-    with pytest.raises(InputError, match="time must increase"):
-        feed(np.zeros(n_obs), 0.0)
 
 
 @pytest.mark.slow

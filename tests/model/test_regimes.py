@@ -10,8 +10,7 @@ from limbkin.model import LimbModel, Regimes, fit_regimes, model_from_toml, with
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
-TWO = Regimes(q=(((1e-8, 1e-5, 0.01), (1e-6, 1e-3, 4.0)), ((2e-8, 2e-5, 0.02), (2e-6, 2e-3, 9.0))),
-              switch=(((0.95, 0.05), (0.1, 0.9)), ((0.9, 0.1), (0.2, 0.8))))
+from helpers.runs import TWO
 
 
 def test_human_regimes_are_the_documented_fit():

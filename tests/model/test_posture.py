@@ -19,15 +19,9 @@ from limbkin.model import LimbModel, Posture, fit_posture, with_posture
 from limbkin.model.kinematics import wrap_angle
 from limbkin.model.limb import model_from_dict
 
-from test_linear_gaussian import X0, gyro_model, simulate_linear, textbook_kalman
-from test_smoothing import loose_box, textbook_rts
-
-MU, SD = (0.3, 0.9), (0.05, 0.08)
-
-
-def posture_rows(mu, sd):
-    """The posture prior as extra linear observations: rows phi1, phi2, variances sd^2, values mu."""
-    return np.eye(6)[[0, 3]], np.square(sd), np.asarray(mu, float)
+from helpers.linear import X0, gyro_model, simulate_linear, textbook_kalman
+from helpers.runs import MU, SD, posture_rows
+from helpers.textbook import loose_box, textbook_rts
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -14,9 +14,9 @@ from limbkin.estimators.mapsmoother import distinct_minima, minima_weights, refi
 from limbkin.estimators.smoothing import neutral_split_start, rts_smooth
 from limbkin.model import LimbModel
 
-from test_linear_gaussian import X0, gyro_model, simulate_linear
-from test_rbpf import split_runs
-from test_smoothing import loose_box, textbook_rts
+from helpers.linear import X0, gyro_model, simulate_linear
+from helpers.runs import split_runs
+from helpers.textbook import loose_box, textbook_rts
 
 
 def test_map_smoother_on_a_linear_model_is_the_rts_smoother():
@@ -116,7 +116,7 @@ def test_regime_refinement_on_a_linear_model_is_the_rts_smoother_under_the_poste
     """On the linear-Gaussian gyroscope model the refitted minimum is the RTS smoother with
     each step's process noise sum_k P(r_t = k | X) q_k, the posterior along the minimum it
     started from (the E step from that minimum, the M step exact for a linear model)."""
-    from test_regimes import TWO
+    from helpers.runs import TWO
     m = loose_box(gyro_model())
     t, Z = simulate_linear(m, 5)
     X, _, _ = rts_smooth(m, t, Z, X0, m.Q)

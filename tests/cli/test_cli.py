@@ -102,7 +102,7 @@ def test_batch_command_matches_estimate(tmp_path):
 
 
 def test_bench_prints_the_figures():
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     p = subprocess.run([sys.executable, "benchmarks/bench.py", "--quick"], capture_output=True, text=True,
                        cwd=root)
     assert p.returncode == 0, p.stderr

@@ -21,7 +21,7 @@ from limbkin.model import LimbModel, Posture, with_posture, with_regimes
 from limbkin.model.regimes import BUILTIN
 from limbkin.simulate import simulate
 
-GOLDEN = np.load(Path(__file__).parent / "data" / "golden_outputs.npz")
+GOLDEN = np.load(Path(__file__).resolve().parents[1] / "data" / "golden_outputs.npz")
 CASES = sorted({k.split("/")[0] for k in GOLDEN.files if k != "__commit__"})
 FIELDS = ("time", "mean", "cov", "ess", "loglik_increments", "n_missing", "minor_mode",
           "regime_probs")

@@ -12,13 +12,13 @@ import pytest
 
 from limbkin.errors import InputError
 from limbkin.estimators import RBPF, RBPFSmoother, estimate, filter, make_filter
-from limbkin.metrics import errors, evaluate
 from limbkin.model import LimbModel, Regimes, with_regimes
 from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
-from test_linear_gaussian import X0, gyro_model, simulate_linear, textbook_kalman
-from test_smoothing import loose_box, textbook_rts
+from helpers.linear import X0, gyro_model, simulate_linear, textbook_kalman
+from helpers.runs import split_runs
+from helpers.textbook import loose_box, textbook_rts
 
 def sd_table(transition, method):
     """The stored sd factors (6,) of ``method`` on the built-in ``transition``."""
@@ -125,30 +125,6 @@ def test_rbpf_methods_are_deterministic_and_handle_missing_samples(method):
     for offline in ("rbpf-smoother", "map-smoother"):
         with pytest.raises(InputError, match="offline"):
             make_filter(offline, m)
-
-
-def split_runs(methods, seeds, motion, duration):
-    """I2A runs from the true first state, each method's filter seed the recording's:
-    per method, the angles' scores (runs, 2), the rates' scores (runs, 4) and the angles'
-    |error| / sd ratios (all samples of all runs, 2).  C-ERPF runs on the paper's
-    transition, every other method on the human-motion regimes, or on the built-in
-    transition it names (``"refit-filter+human-reverting"``)."""
-    from limbkin.model.regimes import BUILTIN
-
-    model = LimbModel.preset("I2A")
-    out = {m: ([], [], []) for m in methods}
-    for seed in seeds:
-        rec = simulate(model, duration, 50.0, seed=seed, motion=motion)
-        for meth in methods:
-            name, _, transition = meth.partition("+")
-            md = model if name == "c-erpf" else with_regimes(model, BUILTIN[transition or "human"])
-            res = estimate(name, md, rec.time, rec.Z, seed=seed, x0=rec.truth[0])
-            e = evaluate(res.mean, rec.truth, res.sd)
-            angles, rates, ratios = out[meth]
-            angles.append([e["score"]["phi1"], e["score"]["phi2"]])
-            rates.append([e["score"][k] for k in ("omega1", "alpha1", "omega2", "alpha2")])
-            ratios.append(np.abs(errors(res.mean, rec.truth)[:, [0, 3]]) / res.sd[:, [0, 3]])
-    return {m: (np.array(a), np.array(r), np.concatenate(q)) for m, (a, r, q) in out.items()}
 
 
 @pytest.mark.slow

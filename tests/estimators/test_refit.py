@@ -19,11 +19,9 @@ from limbkin.model.kinematics import wrap_angle
 from limbkin.model.regimes import HUMAN, HUMAN_REVERTING
 from limbkin.simulate import simulate
 
-from test_fixedlag import check_rejects_bad_samples
-from test_linear_gaussian import KAPPA, X0, gyro_model, simulate_linear, textbook_kalman
-from test_posture import MU, SD, posture_rows
-from test_rbpf import split_runs
-from test_smoothing import loose_box
+from helpers.linear import KAPPA, X0, gyro_model, simulate_linear, textbook_kalman
+from helpers.runs import MU, SD, check_rejects_bad_samples, posture_rows, split_runs
+from helpers.textbook import loose_box
 
 def sd_table(transition, method):
     """The stored sd factors (6,) of ``method`` on the built-in ``transition``."""

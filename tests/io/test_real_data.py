@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 PENDULUM = DATA / "repoimu_pendulum"
 WALK = DATA / "warmerdam_pp003"
 needs_pendulum = pytest.mark.skipif(not PENDULUM.exists(), reason=f"real data not here: {PENDULUM}")
