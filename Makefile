@@ -1,4 +1,4 @@
-# Quick start:  make demo  (simulate I2A, reconstruct with C-ERPF, print scores, write a plot)
+# Quick start:  make demo  (simulate I2A, reconstruct with the recommended method, print scores, write a plot)
 #               make test  (the whole test suite)
 # Both create the virtual environment .venv and install limbkin into it on first use.
 PYTHON ?= python3
@@ -6,7 +6,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench reproduce pendulum walking sd-calibration clean
+.PHONY: demo test bench reproduce pendulum walking sd-calibration clean results
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -41,3 +41,10 @@ sd-calibration: $(STAMP)
 
 clean:
 	rm -rf $(VENV) limbkin-demo .pytest_cache
+
+# regenerate docs/results/*.md and docs/choosing-a-method.md from the experiments (long: the
+# simulation study's 10 runs of 50 s per table row; RUNS=, DURATION= make it smaller)
+RUNS ?= 10
+DURATION ?= 50
+results: $(STAMP)
+	$(PY) experiments/make_results.py --runs $(RUNS) --duration $(DURATION)

@@ -51,8 +51,12 @@ bands are closer to nominal under velocity reversion, the RBPF's further from it
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 
+if __package__ in (None, ""):   # run as a script: the repository root on the path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from experiments.common import git_commit  # noqa: E402
 from limbkin.calibration import calibrate_sd
 from limbkin.model import LimbModel, with_regimes
 from limbkin.calibration import sd_factors
@@ -97,13 +101,7 @@ def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
 
 def provenance(regimes: str, methods) -> list[str]:
     """The header lines of the table: what wrote it, at which commit, on which runs."""
-    import subprocess
-
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
+    commit = git_commit()
     lines = ["Fitted sd factors per transition and method (limbkin.calibration.sd_factors).",
              "Written by experiments/sd_calibration.py; do not edit by hand.",
              f"last run: --regimes {regimes} --methods {','.join(methods)} at commit {commit};",
