@@ -31,7 +31,7 @@ from experiments.common import markdown_header  # noqa: E402
 from limbkin.cli.common import positive_int
 from limbkin.calibration import apply_tilts, calibrate_with_reference, reference_at
 from limbkin.errors import InputError
-from limbkin.estimators import filter, make_filter
+from limbkin.estimators import PARTICLE_METHODS, filter, make_filter
 from limbkin.io.raw import G0
 from limbkin.metrics import evaluate
 from limbkin.model import LimbModel, Sensor
@@ -98,7 +98,8 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), seed
         cm = replace(cal.model, name=model.name)
         out[cfg] = {"calibration": cal.report()}
         for meth in methods:
-            res = filter(make_filter(meth, cm, n_particles=particles, seed=seed), grid, Z)
+            n = particles if meth in PARTICLE_METHODS else None
+            res = filter(make_filter(meth, cm, n_particles=n, seed=seed), grid, Z)
             out[cfg][meth] = {"scores": evaluate(res.mean, X, res.sd), "result": res, "truth": X}
     return out
 
