@@ -18,7 +18,7 @@ from .base import OnlineFilter, filter
 from .fixedlag import FixedLagSmoother, FixedLagSolver
 from .kalman import CEKF, EKF
 from .mapsmoother import MAPSmoother
-from .particle import Bootstrap, CERPF, ERPF, ParticleFilter
+from .particle import Bootstrap, CERPF, ERPF, ParticleFilter, ParticleSettings
 from .rbpf import RBPF, RBPFSmoother
 from .refit import RefitFilter, RefitPool, RefitRBPF
 from .results import Estimate, FilterResult
@@ -29,8 +29,7 @@ LAGGED_METHODS = registry.names("lagged")
 OFFLINE_METHODS = registry.names("offline")
 POSTURE_METHODS = registry.names(posture=True)
 #: the point-particle filters (compiled kernels; the paper's constant-acceleration transition)
-PARTICLE_METHODS = tuple(m for m in METHODS if "human-reverting" not in registry.METHODS[m].transitions
-                         and registry.METHODS[m].default_particles)
+PARTICLE_METHODS = tuple(m for m, i in registry.METHODS.items() if issubclass(i.settings, ParticleSettings))
 DEFAULT_PARTICLES = {m: i.default_particles for m, i in registry.METHODS.items() if i.default_particles}
 
 
