@@ -103,8 +103,7 @@ def choose(model: LimbModel, mode: str = "offline", method: str | None = None,
     if info.kind not in MODE_KINDS[mode]:
         raise InputError(f"method '{info.name}' is {info.kind} and cannot answer in mode '{mode}' "
                          f"(methods for it: {', '.join(registry.names(MODE_KINDS[mode][0]))})")
-    if transition not in info.transitions and not (transition == "layout" and model.regimes is not None
-                                                   and model.regimes.name in info.transitions):
+    if transition not in info.transitions:
         raise InputError(f"method '{info.name}' does not take transition '{transition}' "
                          f"(it takes {', '.join(info.transitions)})")
     return info.name, transition
