@@ -120,21 +120,28 @@ def test_cli_estimate_defaults_to_the_offline_recommendation(tmp_path):
         np.testing.assert_allclose(read_states(out)[1], want.mean, atol=1e-5)
 
 
+#: honest bands: the +-1 sd / +-2 sd coverage of phi1 within these ranges (nominal 68 / 95 %)
+BAND1, BAND2 = (0.60, 0.80), (0.90, 0.98)
+
+
 def _page_rows(page: Path) -> dict:
-    """{row label: (phi1 score, phi2 score)} of a generated results page's summary table."""
+    """{row label: (phi1 score, phi2 score, +-1 sd phi1, +-2 sd phi1)} of a generated results
+    page's summary table."""
     rows = {}
     for line in page.read_text().splitlines():
-        m = re.match(r'\| <a id="([^"]+)"></a>[^|]*\| ([\d.]+) \| ([\d.]+) \|', line)
+        m = re.match(r'\| <a id="([^"]+)"></a>[^|]*\| ([\d.]+) \| ([\d.]+) \| [\d.]+ \| [\d.]+ \| (\d+)% \| (\d+)% \|', line)
         if m:
-            rows[m.group(1)] = (float(m.group(2)), float(m.group(3)))
+            rows[m.group(1)] = (float(m.group(2)), float(m.group(3)), int(m.group(4)) / 100, int(m.group(5)) / 100)
     return rows
 
 
 @pytest.mark.parametrize("mode", ["offline", "lagged", "online"])
 def test_the_recommendation_is_the_best_measured_method_of_its_kind(mode):
     """On the generated Table 5 pages (reaching and sinusoidal arm motion, I2A), the
-    distal-only recommendation of each mode has the lowest mean angle score (phi1 + phi2)
-    among the methods that can answer in that mode; its evidence page exists."""
+    distal-only recommendation of each mode is, among the methods that can answer in that
+    mode and whose phi1 bands are honest on both motions (+-1 sd within 60-80 %, +-2 sd
+    within 90-98 %), the one with the lowest mean angle score (phi1 + phi2); its evidence
+    page exists."""
     rec = limbkin.recommend("I2A", mode)
     assert (ROOT / rec.evidence.split("#")[0]).exists(), rec.evidence
     label = f"{rec.method}+{rec.transition}"
@@ -142,6 +149,12 @@ def test_the_recommendation_is_the_best_measured_method_of_its_kind(mode):
     rows = [_page_rows(p) for p in pages]
     assert all(label in r for r in rows), label
     allowed = limbkin.api.MODE_KINDS[mode]
-    candidates = [k for k in rows[0] if registry.METHODS[k.partition("+")[0]].kind in allowed]
-    mean = {k: np.mean([sum(r[k]) for r in rows]) for k in candidates}
+
+    def honest(k):
+        return all(BAND1[0] <= r[k][2] <= BAND1[1] and BAND2[0] <= r[k][3] <= BAND2[1] for r in rows)
+
+    candidates = [k for k in rows[0] if registry.METHODS[k.partition("+")[0]].kind in allowed
+                  and all(k in r for r in rows) and honest(k)]
+    assert label in candidates, (label, [r[label] for r in rows])
+    mean = {k: np.mean([r[k][0] + r[k][1] for r in rows]) for k in candidates}
     assert min(mean, key=mean.get) == label, sorted(mean.items(), key=lambda kv: kv[1])[:3]
