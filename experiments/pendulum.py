@@ -157,24 +157,29 @@ def run(folder, particles=3000, methods=PAPER_METHODS + NEW_METHODS, configs=("D
     return results
 
 
+def mean_rows(results):
+    """(config, method, mean scores (6,), mean +-1 sd coverage of phi1 and phi2) per row."""
+    for cfg, r in results.items():
+        for meth, runs in r.items():
+            if meth == "calibration":
+                continue
+            sc = np.array([[x["score"][c] for c in STATE_NAMES] for x in runs]).mean(axis=0)
+            cv = np.array([[x["cover1"]["phi1"], x["cover1"]["phi2"]] for x in runs]).mean(axis=0)
+            yield cfg, meth, sc, cv
+
+
 def format_results(results, particles) -> str:
     lines = [f"RepoIMU pendulum, Tests 03-05 (9 trials), {particles} particles: normalised error "
              "(mean over trials; paper's Tables 7/8 layout)",
              f"{'config':<7}{'method':<22}" + "".join(f"{c:>10}" for c in STATE_NAMES)
              + f"{'cover1 φ1':>11}{'cover1 φ2':>11}"]
-    for cfg, r in results.items():
-        for meth, runs in r.items():
-            if meth == "calibration":
-                continue
-            sc = np.array([[x["score"][c] for c in STATE_NAMES] for x in runs])
-            cv = np.array([[x["cover1"]["phi1"], x["cover1"]["phi2"]] for x in runs])
-            lines.append(f"{cfg:<7}{meth:<22}" + "".join(f"{v:>10.4f}" for v in sc.mean(axis=0))
-                         + f"{cv[:, 0].mean():>11.2f}{cv[:, 1].mean():>11.2f}")
+    for cfg, meth, sc, cv in mean_rows(results):
+        lines.append(f"{cfg:<7}{meth:<22}" + "".join(f"{v:>10.4f}" for v in sc)
+                     + f"{cv[0]:>11.2f}{cv[1]:>11.2f}")
     lines.append("calibration (first trial):")
     for cfg, r in results.items():
         lines.append(f"[{cfg}] " + r["calibration"].replace("\n", "\n      "))
     return "\n".join(lines)
-
 
 
 def format_markdown(results, particles, header="") -> str:
@@ -185,14 +190,9 @@ def format_markdown(results, particles, header="") -> str:
              "fraction of samples whose reference lies within the estimate's +-1 sd.\n",
              "| config | method | " + " | ".join(STATE_NAMES) + " | cover1 φ1 | cover1 φ2 |",
              "|---|---|" + "---:|" * (len(STATE_NAMES) + 2)]
-    for cfg, r in results.items():
-        for meth, runs in r.items():
-            if meth == "calibration":
-                continue
-            sc = np.array([[x["score"][c] for c in STATE_NAMES] for x in runs])
-            cv = np.array([[x["cover1"]["phi1"], x["cover1"]["phi2"]] for x in runs])
-            lines.append(f"| {cfg} | {meth} | " + " | ".join(f"{v:.4f}" for v in sc.mean(axis=0))
-                         + f" | {cv[:, 0].mean():.2f} | {cv[:, 1].mean():.2f} |")
+    for cfg, meth, sc, cv in mean_rows(results):
+        lines.append(f"| {cfg} | {meth} | " + " | ".join(f"{v:.4f}" for v in sc)
+                     + f" | {cv[0]:.2f} | {cv[1]:.2f} |")
     lines.append("\n## Calibration (first trial)\n")
     for cfg, r in results.items():
         lines += [f"### {cfg}\n", "```", r["calibration"], "```\n"]
