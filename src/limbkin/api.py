@@ -144,6 +144,15 @@ def _is_core_recording(path, channels) -> bool:
     return bool(head) and head[0] == "time" and set(channels) <= set(head)
 
 
+def window_for(method: str, window_s="auto"):
+    """The windows ``method`` estimates in: ``"auto"`` gives 300 s windows to offline
+    methods (bounded memory) and the whole recording to the others; a number of seconds
+    or None (the whole recording) is kept."""
+    if window_s == "auto":
+        return DEFAULT_OFFLINE_WINDOW if registry.method_info(method).kind == "offline" else None
+    return window_s
+
+
 def estimate(recording: Recording, mode: str = "offline", *, method: str | None = None,
              transition: str | None = None, n_particles: int | None = None, seed: int = 0,
              x0=None, window_s="auto", progress=None, **options) -> FilterResult:
@@ -155,10 +164,8 @@ def estimate(recording: Recording, mode: str = "offline", *, method: str | None 
     """
     name, tr = choose(recording.model, mode, method, transition)
     model = with_transition(recording.model, tr)
-    if window_s == "auto":
-        window_s = DEFAULT_OFFLINE_WINDOW if registry.METHODS[name].kind == "offline" else None
     return run_method(name, model, recording.time, recording.Z, n_particles=n_particles, seed=seed,
-                      x0=x0, progress=progress, window_s=window_s, **options)
+                      x0=x0, progress=progress, window_s=window_for(name, window_s), **options)
 
 
 def online_filter(layout, mode: str = "online", *, method: str | None = None,

@@ -5,7 +5,6 @@ import sys
 from pathlib import Path
 
 from .. import registry
-from ..api import DEFAULT_OFFLINE_WINDOW
 from ..errors import InputError
 from .common import estimator_args, estimator_options, fmt, positive_int, window
 from .common import progress as _progress
@@ -79,7 +78,7 @@ def cmd_estimate(a):
           f"log-likelihood {res.loglik:.1f})")
 
 def cmd_batch(a):
-    from ..api import choose, read_recording, with_transition
+    from ..api import choose, read_recording, window_for, with_transition
     from ..batch import run_batch
     from ..io import write_estimate
 
@@ -96,11 +95,8 @@ def cmd_batch(a):
         from tqdm import tqdm
 
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
-    w = window(a)
-    if w == "auto":
-        w = DEFAULT_OFFLINE_WINDOW if registry.METHODS[method].kind == "offline" else None
     results = run_batch(jobs, method, n_particles=a.particles, seed=a.seed, workers=a.workers,
-                        progress=prog, window_s=w, **estimator_options(a))
+                        progress=prog, window_s=window_for(method, window(a)), **estimator_options(a))
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "
