@@ -20,13 +20,13 @@ import os
 
 import numpy as np
 
+from .api import with_transition
 from .batch import process_pool
 from .registry import METHODS
 from .estimators import estimate
 from .estimators.fixedlag import LAG_S
 from .metrics import evaluate
-from .model import LimbModel, with_regimes
-from .model.regimes import BUILTIN
+from .model import LimbModel
 from .model.kinematics import STATE_NAMES
 from .simulate import simulate
 
@@ -67,7 +67,7 @@ def table_rows(table: int, methods=None):
 def _one(layout, method, run_seed, duration, rate, particles, backend, motion="protocol", lag_s=None):
     sensors = LimbModel.preset(layout)
     method, _, transition = method.partition("+")
-    model = with_regimes(sensors, BUILTIN[transition]) if transition else sensors
+    model = with_transition(sensors, transition or None)
     rec = simulate(sensors, duration, rate, seed=run_seed, motion=motion)
     info = METHODS[method]
     extra = {k: v for k, v in (("lag_s", lag_s), ("backend", backend))
