@@ -67,7 +67,7 @@ class MethodInfo:
     def make(self, model, *, n_particles: int | None = None, seed: int = 0, x0=None, **options):
         """The estimator object for ``model``, with ``options`` checked and applied."""
         settings = self.build_settings(options)
-        kw = dataclasses.asdict(settings) if dataclasses.fields(settings) else {}
+        kw = dataclasses.asdict(settings)
         if self.default_particles is not None:
             n = self.default_particles if n_particles is None else int(n_particles)
             return self.factory(model, n, seed=seed, x0=x0, **kw)

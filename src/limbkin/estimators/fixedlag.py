@@ -118,7 +118,7 @@ class Solve(NamedTuple):
     means: np.ndarray
     covs: np.ndarray
 
-    def newest(self):
+    def moments_at_newest(self):
         """The mixture's moments at the newest sample: (mean (6,), cov (6, 6), minor-mode
         mass), raw (no sd factors)."""
         mean, cov, minor = mixture_moments(self.weights, self.means[:, -1:], self.covs[:, -1:],

@@ -28,7 +28,7 @@ docs/results/table5-sinusoidal.md; what was tried and not kept: docs/negative-re
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
@@ -118,7 +118,7 @@ class RefitFilter(OnlineFilter):
         if not step.solve_due:
             return RefitAnswer(step.estimate, False, step.estimate.mean, step.estimate.cov, self._minor)
         sol = self.solver.solve()
-        mean, cov, self._minor = sol.newest()
+        mean, cov, self._minor = sol.moments_at_newest()
         self.solver.settle(sol, sol.end + 1)
         self.n_solves += 1
         return RefitAnswer(step.estimate, True, mean, cov, self._minor)
@@ -170,7 +170,7 @@ class RefitRBPF(OnlineFilter):
         if not s.gate >= 0.0:
             raise InputError(f"{self.method}: gate expected a squared distance >= 0, got {s.gate}")
         self.gate = float(s.gate)
-        refit = {f: getattr(s, f) for f in RefitSettings.__dataclass_fields__}
+        refit = {f.name: getattr(s, f.name) for f in fields(RefitSettings)}
         self.refit = RefitFilter(model, x0=x0, **dict(refit, calibrated_sd=False, sd_factors=None))
         self.rbpf = RBPF(model, n_particles, seed=seed, x0=x0, ess_threshold=s.ess_threshold,
                          backend=s.backend, calibrated_sd=False)
