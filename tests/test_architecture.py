@@ -112,13 +112,8 @@ def private_reaches():
     return out
 
 
-ALLOWED = {
-    # numpy / os internals a module uses deliberately, not limbkin's own
-}
-
-
 def test_no_cross_class_private_access():
     """Objects talk through public methods and attributes: no ``other._x`` and no import
     of another module's ``_x``."""
-    bad = [r for r in private_reaches() if r[2] not in ALLOWED]
+    bad = private_reaches()
     assert not bad, "\n".join(f"{m}:{line}: {text}" for m, line, text in bad)
