@@ -14,6 +14,7 @@ import limbkin
 from limbkin import registry
 from limbkin.errors import InputError
 from limbkin.estimators import estimate as run_method
+from limbkin.health import assess
 from limbkin.model import LimbModel, with_regimes
 from limbkin.model.regimes import BUILTIN
 from limbkin.simulate import simulate
@@ -35,10 +36,14 @@ def test_a_mode_runs_its_recommended_method_on_distal_only_layouts(mode, method,
     rec, _ = _recording()
     assert limbkin.recommend("I2A", mode)[:2] == (method, transition)
     got = limbkin.estimate(rec, mode=mode)
-    want = run_method(method, with_regimes(rec.model, BUILTIN[transition]), rec.time, rec.Z)
+    model = with_regimes(rec.model, BUILTIN[transition])
+    raw = run_method(method, model, rec.time, rec.Z)
+    # ... through the health checks (nothing to screen in a clean recording)
+    none, zeros = np.zeros(len(rec.time), bool), np.zeros(len(rec.time), int)
+    mean, cov, _ = assess(model, rec.time, rec.Z, raw, none, zeros, zeros)
     assert got.method == method
-    np.testing.assert_array_equal(got.mean, want.mean)
-    np.testing.assert_array_equal(got.cov, want.cov)
+    np.testing.assert_array_equal(got.mean, mean)
+    np.testing.assert_array_equal(got.cov, cov)
 
 
 def test_both_segment_layouts_use_c_erpf_in_every_mode():
@@ -66,8 +71,12 @@ def test_overrides_and_their_mistakes():
 
 def test_online_filter_streams_the_recommended_method():
     rec, _ = _recording(3.0)
-    f = limbkin.online_filter("I2A", "online")
+    f = limbkin.online_filter("I2A", "online")      # the raw estimator, no health checks
     got = np.array([f.step(z, t).mean for t, z in zip(rec.time, rec.Z)])
+    want = run_method("refit-pool", with_regimes(rec.model, BUILTIN["human-reverting"]), rec.time, rec.Z)
+    np.testing.assert_array_equal(got, want.mean)
+    s = limbkin.stream("I2A", "online")               # the product path, as estimate()
+    got = np.array([a.estimate.mean for t, z in zip(rec.time, rec.Z) for a in s.push(z, t)])
     np.testing.assert_array_equal(got, limbkin.estimate(rec, mode="online").mean)
     lag = limbkin.online_filter("I2A", "lagged")
     assert sum(len(lag.push(z, t)) for t, z in zip(rec.time, rec.Z)) + len(lag.flush()) == len(rec.time)
@@ -116,7 +125,7 @@ def test_cli_estimate_defaults_to_the_offline_recommendation(tmp_path):
         out = tmp_path / f"{mode}.csv"
         args = ["estimate", str(path), "--layout", "I2A", "-o", str(out)]
         assert main(args + ([] if mode == "offline" else ["--mode", mode])) == 0
-        want = run_method(method, with_regimes(rec.model, BUILTIN[tr]), r.time, r.Z)
+        want = limbkin.estimate(rec, mode, method=method, transition=tr)
         np.testing.assert_allclose(read_states(out)[1], want.mean, atol=1e-5)
 
 

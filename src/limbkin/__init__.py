@@ -17,8 +17,8 @@ from .errors import InputError  # noqa: E402
 from .model import LimbModel, Sensor  # noqa: E402
 from .estimators import METHODS, Estimate, FilterResult, filter, make_filter  # noqa: E402
 from .api import (MODES, Recommendation, Recording, estimate, online_filter,  # noqa: E402
-                  read_recording, recommend)
+                  read_recording, recommend, stream)
 
 __all__ = ["LimbModel", "Sensor", "InputError", "METHODS", "MODES", "Estimate", "FilterResult",
            "Recording", "Recommendation", "estimate", "online_filter", "read_recording",
-           "recommend", "filter", "make_filter", "__version__"]
+           "recommend", "stream", "filter", "make_filter", "__version__"]

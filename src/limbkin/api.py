@@ -155,28 +155,69 @@ def window_for(method: str, window_s="auto"):
 
 def estimate(recording: Recording, mode: str = "offline", *, method: str | None = None,
              transition: str | None = None, n_particles: int | None = None, seed: int = 0,
-             x0=None, window_s="auto", progress=None, **options) -> FilterResult:
+             x0=None, window_s="auto", progress=None, screening=None, health=None,
+             **options) -> FilterResult:
     """Estimate a recording's kinematics with the mode's recommended method (or ``method``).
 
+    The input is screened and every answer checked (:mod:`limbkin.health`): saturated,
+    impossible and stuck channels are not used, a time gap longer than the screening's
+    ``max_gap_s`` restarts the estimate from the prior, no standard deviation is below the
+    floor, and ``result.health`` holds each sample's NIS and flags.
     ``window_s``: ``"auto"`` estimates offline methods in windows of 300 s (bounded memory)
     and the others whole; a number of seconds, or None for the whole recording.
+    ``screening`` / ``health``: :class:`~limbkin.health.ScreenSettings` /
+    :class:`~limbkin.health.HealthSettings` (None: the defaults).
     ``options``: the method's settings (``limbkin methods`` lists them).
     """
+    from .health import guarded_estimate
+
     name, tr = choose(recording.model, mode, method, transition)
     model = with_transition(recording.model, tr)
-    return run_method(name, model, recording.time, recording.Z, n_particles=n_particles, seed=seed,
-                      x0=x0, progress=progress, window_s=window_for(name, window_s), **options)
+    registry.method_info(name).build_settings(options)    # an unknown option fails first
+    window = window_for(name, window_s)
+
+    def run(t, Z, s, x):
+        return run_method(name, model, t, Z, n_particles=n_particles, seed=s, x0=x,
+                          progress=progress, window_s=window, **options)
+
+    return guarded_estimate(run, model, recording.time, recording.Z, seed=seed, x0=x0,
+                            screening=screening, health=health)
 
 
 def online_filter(layout, mode: str = "online", *, method: str | None = None,
                   transition: str | None = None, n_particles: int | None = None, seed: int = 0,
                   x0=None, **options):
-    """A streaming estimator for ``layout``: an online filter (``step(z, t)`` answers each
-    sample) for mode ``online``, the fixed-lag smoother (``push(z, t)`` returns the answers
-    that became final, ``flush()`` the rest) for mode ``lagged``."""
+    """The raw streaming estimator for ``layout``: an online filter (``step(z, t)`` answers
+    each sample) for mode ``online``, the fixed-lag smoother (``push(z, t)`` returns the
+    answers that became final, ``flush()`` the rest) for mode ``lagged``.  No screening or
+    health checks: :func:`stream` is the product path (what :func:`estimate` gives)."""
     if mode == "offline":
         raise InputError("online_filter: mode 'offline' needs the whole recording; use estimate()")
     model = _model(layout)
     name, tr = choose(model, mode, method, transition)
     return registry.METHODS[name].make(with_transition(model, tr), n_particles=n_particles,
                                        seed=seed, x0=x0, **options)
+
+
+def stream(layout, mode: str = "online", *, method: str | None = None,
+           transition: str | None = None, n_particles: int | None = None, seed: int = 0,
+           x0=None, screening=None, health=None, **options):
+    """A streaming estimator on the product path (:class:`limbkin.health.GuardedStream`):
+    ``push(z, t)`` returns the answers that became final (one per sample online; ``lag_s``
+    late in mode ``lagged``), ``flush()`` the rest.  Its answers equal those of
+    :func:`estimate` on the same samples: screened, restarted after gaps, jump-limited,
+    floored and flagged."""
+    from .health import GuardedStream
+
+    if mode == "offline":
+        raise InputError("stream: mode 'offline' needs the whole recording; use estimate()")
+    model = _model(layout)
+    name, tr = choose(model, mode, method, transition)
+    info = registry.METHODS[name]
+    info.build_settings(options)
+    md = with_transition(model, tr)
+
+    def make(s, x):
+        return info.make(md, n_particles=n_particles, seed=s, x0=x, **options)
+
+    return GuardedStream(make, md, info.kind, seed=seed, x0=x0, screening=screening, health=health)

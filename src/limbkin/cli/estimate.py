@@ -73,7 +73,12 @@ def cmd_estimate(a):
         if res.collapsed.any():
             extra += f"; {res.collapsed.sum()} samples collapsed (flagged)"
     if res.n_missing.any():
-        extra += f"; {int((res.n_missing > 0).sum())} samples with missing channels (flagged)"
+        extra += f"; {int((res.n_missing > 0).sum())} samples with channels not used (flagged)"
+    if res.health is not None:
+        counts = {k: v for k, v in res.health.counts().items()
+                  if v and k not in ("missing", "collapsed")}
+        if counts:
+            extra += "; flagged: " + ", ".join(f"{v} {k}" for k, v in counts.items())
     print(f"wrote {a.output} ({len(res.time)} samples, {res.method}{extra}; "
           f"log-likelihood {res.loglik:.1f})")
 
@@ -96,7 +101,8 @@ def cmd_batch(a):
 
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, method, n_particles=a.particles, seed=a.seed, workers=a.workers,
-                        progress=prog, window_s=window_for(method, window(a)), **estimator_options(a))
+                        progress=prog, window_s=window_for(method, window(a)), guard=True,
+                        **estimator_options(a))
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)
     print(f"wrote {len(results)} estimates to {outdir} ({results[0].method}, seeds "

@@ -53,6 +53,7 @@ class FilterResult:
     n_particles: int = 0
     regime_probs: np.ndarray | None = None   # (T, 2, K) with jump-Markov regimes
     minor_mode: np.ndarray | None = None     # (T,) RBPF: mass of a second upper-arm mode
+    health: object = None                    # limbkin.health.Health on the product path
 
     @property
     def sd(self) -> np.ndarray:
