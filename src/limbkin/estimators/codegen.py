@@ -101,6 +101,9 @@ def _header(structure, ekf: bool, pq: bool = False):
             L += [f"    q{k} = q[{k}]", f"    iq{k} = 1.0 / q[{k}]", f"    sq{k} = math.sqrt(q[{k}])"]
         L += [f"    lo{k} = lower[{k}] if constrained else NEG_INF",
               f"    hi{k} = upper[{k}] if constrained else POS_INF"]
+        if ekf and k in (0, 3):   # the angles' nearest-bound thresholds (LimbModel.project)
+            L += [f"    gl{k} = 0.5 * (lo{k} + hi{k}) - PI if hi{k} - lo{k} < TWO_PI else NEG_INF",
+                  f"    gu{k} = 0.5 * (lo{k} + hi{k}) + PI if hi{k} - lo{k} < TWO_PI else POS_INF"]
     nsens = len(structure)
     for s in range(nsens):
         L.append(f"    l{s} = dist[{s}]")
@@ -187,11 +190,15 @@ def _ekf_body(structure, L, ind, pq=False):
     for i in reversed(range(6)):  # C^T u = eps
         s = " - ".join([f"n{i}"] + [f"c{k}{i} * u{k}" for k in range(i + 1, 6)])
         L.append(f"{ind}u{i} = ({s}) * v{i}")
-    for i in range(6):
-        L += [f"{ind}m{i} = p{i} + d{i}",
-              f"{ind}m{i} = lo{i} if m{i} < lo{i} else m{i}",
-              f"{ind}m{i} = hi{i} if m{i} > hi{i} else m{i}",
-              f"{ind}x{i} = m{i} + u{i}"]
+    for i in range(6):   # the proposal mean projected into C (LimbModel.project)
+        L.append(f"{ind}m{i} = p{i} + d{i}")
+        if i in (0, 3):   # angles: to the bound nearest along the circle
+            L += [f"{ind}m{i} = (hi{i} if m{i} < gl{i} else lo{i}) if m{i} < lo{i} else m{i}",
+                  f"{ind}m{i} = (lo{i} if m{i} > gu{i} else hi{i}) if m{i} > hi{i} else m{i}"]
+        else:
+            L += [f"{ind}m{i} = lo{i} if m{i} < lo{i} else m{i}",
+                  f"{ind}m{i} = hi{i} if m{i} > hi{i} else m{i}"]
+        L.append(f"{ind}x{i} = m{i} + u{i}")
     L += [f"{ind}x0 = wrap(x0)", f"{ind}x3 = wrap(x3)"]
     _transition(L, ind)
     _likelihood_tail(structure, ind, L)
@@ -360,6 +367,7 @@ def kernel_source(structure) -> str:
            "                                        systematic_indices)",
            "from limbkin.estimators.kernels import wrap_scalar as wrap", "",
            f"BLOCK = {BLOCK}", "NEG_INF = -np.inf", "POS_INF = np.inf",
+           "PI = math.pi", "TWO_PI = 2.0 * math.pi",
            "THREE_LOG2PI = 3.0 * math.log(2.0 * math.pi)", "", ""]
     for pq in (False, True):
         for ekf in (True, False):

@@ -6,7 +6,10 @@ One class, :class:`ParticleFilter`, with pluggable parts:
   F x_{t-1} per particle (ERPF / C-ERPF); ``proposal="transition"``: the transition (9)
   itself, so the weight is the likelihood (bootstrap, Gordon et al. 1993).
 * ``constrained``: the box C of eq. (9) is used (C-ERPF: proposal mean projected into C and
-  the indicator in the weights; bootstrap: the indicator) or ignored (ERPF).
+  the indicator in the weights; bootstrap: the indicator) or ignored (ERPF).  Projection is
+  :meth:`LimbModel.project`: rates and accelerations clipped, an angle outside its bounds
+  sent to the bound nearest along the circle (one that just crossed pi, wrapped to -pi,
+  goes back to pi, not to the far bound).
 * ``resampling``: a scheme from :mod:`limbkin.estimators.resampling`, run when
   ESS = 1 / sum w^2 falls below ``ess_threshold * N``.
 * ``regularise``: post-regularisation after resampling (Musso, Oudjane & Le Gland 2001):

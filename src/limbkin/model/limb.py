@@ -232,8 +232,32 @@ class LimbModel:
         return np.all((x >= self.lower_bound) & (x <= self.upper_bound), axis=-1)
 
     def project(self, x) -> np.ndarray:
-        """Projection into the box C (component-wise clipping, §III-C5 / §IV-B)."""
-        return np.clip(x, self.lower_bound, self.upper_bound)
+        """Projection into the box C (§III-C5 / §IV-B), component by component.
+
+        Rates and accelerations are clipped to [b_k, c_k].  An angle a lives on the circle,
+        so one outside [b, c] goes to the bound *nearest along the circle*: below b it goes
+        to c when c is reached sooner by going down through -pi,
+
+            a + 2 pi - c < b - a   <=>   a < (b + c) / 2 - pi,
+
+        and symmetrically above c it goes to b when a > (b + c) / 2 + pi (the threshold is
+        the middle of the arc outside the box).  Plain clipping would send an angle that
+        just crossed pi, and so was wrapped to -pi, onto the far bound.  Angles whose bounds
+        span a whole turn (c - b >= 2 pi, e.g. unconstrained) are clipped plainly.
+
+        Parameters: ``x`` states (..., 6), angles in ]-pi, pi].  Returns the projected
+        copy; values already in C are returned unchanged.
+        """
+        lo, hi = self.lower_bound, self.upper_bound
+        out = np.clip(x, lo, hi)
+        for k in kin.ANGLE_INDICES:
+            if not hi[k] - lo[k] < 2.0 * math.pi:
+                continue
+            a = np.asarray(x, dtype=float)[..., k]
+            mid = 0.5 * (lo[k] + hi[k])
+            out[..., k] = np.where(a < lo[k], np.where(a < mid - math.pi, hi[k], lo[k]),
+                                   np.where(a > hi[k], np.where(a > mid + math.pi, lo[k], hi[k]), a))
+        return out
 
     # ---- observation (eqs. 3-5, 10-12) ---------------------------------------------
     def h(self, x) -> np.ndarray:
