@@ -1,8 +1,10 @@
-"""Estimator health: the projection of angles into C.
+"""Estimator health when a particle cloud collapses, and the projection of angles into C.
 
-An angle that crosses pi, wrapped to -pi, clipped onto the far bound of C jumps across the
-box; projection sends it to the bound nearest along the circle instead, in the model and in
-the particle filters' compiled and reference proposals alike.
+Two failures that come together: a post-regularisation kernel built from a collapsed
+cloud's covariance (zero once one particle carries all the weight) keeps the cloud on one
+particle, and an angle that crosses pi, wrapped to -pi, clipped onto the far bound of C
+jumps across the box.  A recording where both happen is reproduced with the simulator, and
+each rule is tested on its own.
 """
 import math
 from dataclasses import replace
@@ -10,8 +12,42 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from limbkin.estimators import codegen, reference
+from limbkin.estimators import codegen, estimate, filter, make_filter, reference
+from limbkin.estimators import particle
+from limbkin.estimators.particle import DEGENERATE_ESS
 from limbkin.model import LimbModel
+from limbkin.model.kinematics import wrap_angle
+from limbkin.simulate import simulate
+
+#: the smallest sd (any component, any sample) a healthy filter reports; a collapsed cloud
+#: reported exactly 0 (or 1e-16)
+SD_FLOOR = 1e-6
+#: the largest one-step change of an angle estimate (rad) the test accepts: a jump onto the
+#: far bound is several radians, a real arm moves far less in 20 ms
+MAX_ANGLE_STEP = 1.0
+
+
+def _table6_config2():
+    """I2A with the paper's Table 6 configuration-2 geometry: L = 0.29 m, the forearm
+    accelerometers at 0.20 and 0.24 m."""
+    base = LimbModel.preset("I2A")
+    near, far = base.sensors
+    return replace(base, upper_length=0.29,
+                   sensors=(replace(near, distance=0.20), replace(far, distance=0.24)))
+
+
+def test_reported_collapse_keeps_spread_and_angles_continuous():
+    """20 s of reaching, C-ERPF with 1000 particles from the truth's first state: the
+    cloud degenerates (else the test would be empty), yet keeps a spread, and no angle
+    estimate jumps across the box."""
+    model = _table6_config2()
+    rec = simulate(model, 20.0, 50.0, 51, motion="reaching")
+    res = estimate("c-erpf", model, rec.time, rec.Z, n_particles=1000, seed=51, x0=rec.truth[0])
+    assert (res.ess < DEGENERATE_ESS).any()
+    assert np.isfinite(res.mean).all() and np.isfinite(res.cov).all()
+    assert res.sd.min() > SD_FLOOR
+    steps = np.abs(wrap_angle(np.diff(res.mean[:, [0, 3]], axis=0)))
+    assert steps.max() < MAX_ANGLE_STEP
 
 
 # ---- the nearest-bound projection ------------------------------------------------------
@@ -80,3 +116,67 @@ def test_ekf_proposal_mean_goes_to_the_nearest_bound(backend):
             out = outT.T
         assert out[0, k] == want, (row, out[0])
         assert np.isfinite(lw[0])   # on the bound: inside C
+
+
+# ---- the degenerate rule ---------------------------------------------------------------
+def _outlier_run(backend, threads=1):
+    """I2A, 14 samples of reaching, one observation (sample 10) offset by 2 m/s^2 so that
+    one particle takes almost all the weight: ESS ~ 1 at samples 10 and 11."""
+    m = LimbModel.preset("I2A")
+    rec = simulate(m, 4.0, 50.0, seed=5, motion="reaching")
+    Z = rec.Z[:14].copy()
+    Z[10] += 2.0
+    flt = make_filter("c-erpf", m, n_particles=200, seed=3, x0=rec.truth[0], backend=backend,
+                      threads=threads)
+    return filter(flt, rec.time[:14], Z)
+
+
+def test_degenerate_step_keeps_the_healthy_spread_on_both_backends():
+    """In a degenerate step the kernel comes from the last healthy covariance (plus q), so
+    the resampled cloud keeps a spread; the numpy reference, the general numba path
+    (threads) and the fused one do the same to round-off."""
+    a, b, c = _outlier_run("numpy"), _outlier_run("numba"), _outlier_run("numba", threads=2)
+    assert a.ess[10] < DEGENERATE_ESS and a.resampled[10]
+    assert a.ess[9] >= DEGENERATE_ESS
+    assert a.sd[10, 0] > 5e-3   # well above what the collapsed cloud's own kernel gives
+    for other in (b, c):
+        assert (other.resampled == a.resampled).all()
+        np.testing.assert_allclose(other.mean, a.mean, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(other.cov, a.cov, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(other.ess, a.ess, rtol=1e-9)
+    np.testing.assert_array_equal(b.mean, c.mean)
+
+
+def test_without_the_rule_the_outlier_step_collapses(monkeypatch):
+    """The same run with the rule switched off (threshold 0): the kernel of the collapsed
+    cloud leaves almost no spread -- what the rule is there to prevent."""
+    monkeypatch.setattr(particle, "DEGENERATE_ESS", 0.0)
+    res = _outlier_run("numba")
+    assert res.sd[10, 0] < 2e-3
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_few_particles_every_step_degenerate(backend):
+    """With 4 particles every step is degenerate (ESS <= 4): the kernel is the initial
+    cloud's covariance plus q throughout; both backends agree and never lose the spread."""
+    m = LimbModel.preset("I2A")
+    rec = simulate(m, 1.0, 50.0, seed=1)
+    runs = [filter(make_filter("c-erpf", m, n_particles=4, seed=2, x0=rec.truth[0], backend=be,
+                               ess_threshold=1.0), rec.time[:8], rec.Z[:8])
+            for be in ("numpy", backend)]
+    a, b = runs
+    assert a.resampled[1:].all()
+    assert a.sd[1:].min() > 0.0
+    np.testing.assert_allclose(b.mean, a.mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.cov, a.cov, rtol=1e-9, atol=1e-9)
+
+
+def test_degenerate_kernel_covariance_is_never_singular():
+    m = LimbModel.preset("I2A")
+    flt = particle.ParticleFilter(m, 10, backend="numpy")
+    flt._hcov[...] = 0.0                      # a collapsed "healthy" covariance
+    flt._hcov[0, 0] = flt._hcov[1, 1] = flt._hcov[0, 1] = flt._hcov[1, 0] = 1.0   # rank 1
+    K = flt._degenerate_kernel_cov()
+    assert np.linalg.eigvalsh(K).min() >= m.Q_diag.min() * (1 - 1e-12)
+    np.testing.assert_allclose(np.diag(K) - np.diag(flt._hcov), m.Q_diag, rtol=1e-12)
+    np.testing.assert_array_equal(K - np.diag(np.diag(K)), flt._hcov - np.diag(np.diag(flt._hcov)))

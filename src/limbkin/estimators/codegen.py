@@ -25,7 +25,7 @@ Entry points of a generated module (same arguments as the reference's, structure
     normalise_moments(logw, XT, mean, cov)   # eqs. (15), (17) and the ESS
     uniform_moments(XT, mean, cov)           # the same for weights 1/N
     fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc, key, pos,
-               mean, cov, w, idx, D, info)   # a whole filter step in one call
+               mean, cov, hcov, w, idx, D, info)   # a whole filter step in one call
 """
 from __future__ import annotations
 
@@ -237,14 +237,17 @@ def _bootstrap_body(structure, L, ind):
 _FUSED = '''
 @njit(nogil=True)
 def fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc, key, pos,
-               mean, cov, w, idx, D, info):
+               mean, cov, hcov, w, idx, D, info):
     """One whole step of Table 1 in compiled code: draws, propagation and weights (eq. 16),
     normalisation and moments (eqs. 15, 17), and when ESS < ess_frac N systematic resampling,
     regularisation (or plain copies) and the new cloud's moments.  Consumes the random
     stream exactly as ParticleFilter's Python orchestration does.  The scalars come packed
     in ``sc`` (fewer arguments for the dispatcher to check): (ekf, lognorm, dt, constrained,
-    L, g, ess_frac, regularise_on, bandwidth, shrink).  info = (log-sum of the incoming
-    weights, ESS, resampled 0/1); returns the new stream position."""
+    L, g, ess_frac, regularise_on, bandwidth, shrink, degenerate_ess).  ``hcov`` is the
+    last healthy covariance (ParticleFilter's degenerate rule): overwritten by this step's
+    weighted covariance when ESS >= degenerate_ess, else the kernel is built from
+    hcov + diag(q).  info = (log-sum of the incoming weights, ESS, resampled 0/1); returns
+    the new stream position."""
     ekf = sc[0] != 0.0
     lognorm = sc[1]
     dt = sc[2]
@@ -255,6 +258,7 @@ def fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc
     regularise_on = sc[7] != 0.0
     bandwidth = sc[8]
     shrink = sc[9]
+    degenerate_ess = sc[10]
     n = logw.shape[0]
     fill_normals(key, pos, epsT.reshape(-1))
     pos += 6 * n
@@ -268,13 +272,25 @@ def fused_step(XT, logw, XnT, lwn, XrT, epsT, z, rinv, q, lower, upper, dist, sc
     info[0] = lse
     info[1] = ess
     info[2] = 0.0
-    if lse == NEG_INF or not (ess < ess_frac * n):
+    if lse == NEG_INF:
+        return pos
+    degenerate = ess < degenerate_ess
+    if not degenerate:
+        for i in range(6):
+            for j in range(6):
+                hcov[i, j] = cov[i, j]
+    if not (ess < ess_frac * n):
         return pos
     normalised_weights(lwn, w)
     u = uniform_at(key, pos)
     pos += 1
     systematic_indices(w, u, idx)
     if regularise_on:
+        if degenerate:   # cov is free until uniform_moments refills it
+            for i in range(6):
+                for j in range(6):
+                    cov[i, j] = hcov[i, j]
+                cov[i, i] += q[i]
         kernel_factor(cov, D)
         fill_normals(key, pos, epsT.reshape(-1))
         pos += 6 * n

@@ -103,7 +103,9 @@ def regularise(XT, idx, D, bandwidth, shrink, mean, epsT, lower, upper, constrai
 
     ``shrink = 1``: Musso et al. (2001), the cloud's covariance grows by (1 + h^2);
     ``shrink = sqrt(1 - h^2)``: Liu & West (2001), mean and covariance kept.
-    ``D`` is a lower Cholesky factor of the pre-resampling covariance, ``mean`` its mean.
+    ``D`` is a lower Cholesky factor of the kernel covariance (the pre-resampling
+    covariance; in a degenerate step the last healthy one plus q, see
+    :mod:`limbkin.estimators.particle`), ``mean`` the pre-resampling mean.
     A jittered particle that leaves C (constrained filters) keeps its un-jittered value
     X[idx_p].  SoA arrays (6, N).
     """

@@ -14,11 +14,17 @@ One class, :class:`ParticleFilter`, with pluggable parts:
   ESS = 1 / sum w^2 falls below ``ess_threshold * N``.
 * ``regularise``: post-regularisation after resampling (Musso, Oudjane & Le Gland 2001):
   each resampled particle gets Gaussian-kernel jitter ``h * D eps`` where ``D D^T`` is the
-  weighted covariance (eq. 17) before resampling (Cholesky with a jitter of 1e-12 times its
-  mean variance on the diagonal) and ``h = bandwidth_scale * (4 / (N (d + 2)))^(1 / (d + 4))``
-  with d = 6, the optimal bandwidth for a Gaussian kernel and Gaussian target
-  (h = 0.42 at N = 3000).  In constrained filters a jittered particle that leaves C keeps
-  its un-jittered value.
+  kernel covariance K (Cholesky with a jitter of 1e-12 times its mean variance on the
+  diagonal) and ``h = bandwidth_scale * (4 / (N (d + 2)))^(1 / (d + 4))`` with d = 6, the
+  optimal bandwidth for a Gaussian kernel and Gaussian target (h = 0.42 at N = 3000).
+  K is the weighted covariance P (eq. 17) before resampling, except in a *degenerate* step
+  (ESS < :data:`DEGENERATE_ESS`): there P describes the few particles that carry the
+  weight, not the posterior (it is 0 once one particle has it all, and the cloud would
+  stay on that particle), so ``K = P_healthy + diag(q)`` with P_healthy the weighted
+  covariance of the most recent step whose ESS was at least DEGENERATE_ESS (the initial
+  cloud's before any) and q the transition's per-step variances, a floor that keeps K
+  positive definite.  In constrained filters a jittered particle that leaves C keeps its
+  un-jittered value.
 * ``backend``: ``"numba"`` (compiled kernels, default) or ``"numpy"`` (the vectorised
   reference).  Both consume identical random draws and agree to round-off.
 
@@ -59,6 +65,12 @@ from .switching import RegimeSampler
 LOG2PI = math.log(2.0 * math.pi)
 BACKENDS = ("numba", "numpy")
 KERNELS = ("musso", "shrink")
+
+#: ESS below which a cloud is degenerate: its weight sits on fewer than this many particles,
+#: so its weighted covariance no longer describes the posterior's spread (it is exactly 0
+#: once one particle carries all the weight).  A step that resamples such a cloud builds the
+#: regularisation kernel from the last healthy covariance instead (see the module doc).
+DEGENERATE_ESS = 5.0
 
 
 def optimal_bandwidth(n: int, d: int = 6) -> float:
@@ -145,6 +157,8 @@ class ParticleFilter(OnlineFilter):
                              f"layout's, or an EKF-based method (c-ekf, rbpf, map-smoother, "
                              f"lag-smoother, refit-filter)")
         self.rng = CounterRNG(seed, backend)
+        self._hcov = np.zeros((6, 6))   # the last healthy weighted covariance (DEGENERATE_ESS)
+        self._healthy = False           # set at the first step (the initial cloud's)
         self.X = None       # (N, 6), Fortran order: X.T is the kernels' (6, N) SoA view
         self.logw = None
         self._Xbuf = self._lwbuf = None   # the general path's recycled buffers (allocated on use)
@@ -174,7 +188,7 @@ class ParticleFilter(OnlineFilter):
             # the fused kernel's packed scalars; lognorm (1) and dt (2) change per step
             self._sc = np.array([float(self._is_ekf), 0.0, 0.0, float(constrained),
                                  model.upper_length, model.gravity, ess_threshold,
-                                 float(regularise), self.bandwidth, self.shrink])
+                                 float(regularise), self.bandwidth, self.shrink, DEGENERATE_ESS])
 
     @property
     def n_particles(self) -> int:
@@ -190,6 +204,7 @@ class ParticleFilter(OnlineFilter):
         X, self.logw, ll = initial_particles(self.model, z, self.N, self.rng, self.x0,
                                              self.constrained)
         self.X = np.asfortranarray(X)
+        self._healthy = False   # the initial cloud's covariance is the first healthy one
         if self._reg is not None:   # regimes from the chains' stationary distributions
             self.R = self._reg.initial(self.rng.random((2, self.N)))
         ess = 1.0 / float(np.sum(np.exp(2.0 * self.logw)))
@@ -253,7 +268,8 @@ class ParticleFilter(OnlineFilter):
         Xn, Xr, lwn, info, mean, cov = b["Xn"], b["Xr"], b["lwn"], b["info"], b["mean"], b["cov"]
         self.rng.pos = self._gen.fused_step(
             self.X.T, self.logw, Xn.T, lwn, Xr.T, b["eps"], zz, rinv, self._q, self._lo, self._hi,
-            self._dist, sc, self._key64, self.rng.pos, mean, cov, b["w"], b["idx"], b["D"], info)
+            self._dist, sc, self._key64, self.rng.pos, mean, cov, self._hcov, b["w"], b["idx"],
+            b["D"], info)
         lse, ess, resampled = info.tolist()
         resampled = resampled != 0.0
         m = self.model
@@ -310,6 +326,10 @@ class ParticleFilter(OnlineFilter):
         resampled = ess < self.ess_threshold * self.N
         if moments is None:
             moments = self._moments()
+        degenerate = ess < DEGENERATE_ESS
+        if not degenerate or not self._healthy:
+            self._hcov[...] = moments[1]
+            self._healthy = True
         if resampled:
             mean, cov = moments
             if self.backend == "numba":
@@ -322,11 +342,12 @@ class ParticleFilter(OnlineFilter):
             if self.R is not None:
                 self.R = self.R[:, idx]
             if self.regularise:
+                K = self._degenerate_kernel_cov() if degenerate else cov
                 if self.backend == "numpy":
-                    D = _kernel_factor(cov)
+                    D = _kernel_factor(K)
                 else:
                     D = np.empty((6, 6))
-                    self._k.kernel_factor(cov, D)
+                    self._k.kernel_factor(K, D)
                 epsT = self.rng.normals_soa(self.N)
                 lo, hi = self.model.lower_bound, self.model.upper_bound
                 if self.backend == "numpy":
@@ -345,6 +366,18 @@ class ParticleFilter(OnlineFilter):
         return Estimate(time, mean, cov, ess=float(ess), resampled=bool(resampled),
                         loglik=float(ll), n_missing=self._n_missing(z),
                         collapsed=bool(collapsed), regime_probs=self._regime_probs())
+
+    def _degenerate_kernel_cov(self):
+        """The kernel covariance of a degenerate step: K = P_healthy + diag(q).
+
+        P_healthy is the weighted covariance (eq. 17) of the most recent step whose ESS was
+        at least :data:`DEGENERATE_ESS` (the initial cloud's before any such step); adding
+        the transition's per-step variances q keeps K positive definite (every eigenvalue
+        at least min q) even when P_healthy is singular.
+        """
+        K = self._hcov.copy()
+        K.flat[::7] += self._q
+        return K
 
     def _regime_probs(self):
         """Posterior probability of each regime per link, (2, K) (None without regimes)."""
