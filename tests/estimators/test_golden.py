@@ -6,10 +6,21 @@ the posture-prior methods with a posture prior, the fixed-lag family through a 5
 window on 9 s of sinusoidal motion with a gap of missing samples, and a few options
 (x0 given, raw sd, a particle count and resampling scheme).  A refactor that changes the
 order of one floating-point operation changes these arrays; an intended change of a
-method's output must regenerate the file in a commit of its own and say why.
+method's output must regenerate the cases it changes, and only those, in a commit of its
+own and say why: ``python tests/estimators/test_golden.py CASE [CASE ...]``
+(:func:`regenerate`) re-records the named cases and keeps every other array and
+``__commit__``.
+
+Regenerated since: from the code of commit 4b3ce53, the cases bootstrap+human,
+bootstrap+layout, c-ekf+human, c-ekf+human-reverting and rbpf+raw (an angle outside C now
+goes to the bound nearest along the circle, commit d7f1ff0) and erpf+human, erpf+layout
+(a degenerate step's regularisation kernel comes from the last healthy covariance, commit
+4b3ce53).  Every other case is as recorded at ``__commit__``.
 """
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +32,8 @@ from limbkin.model import LimbModel, Posture, with_posture, with_regimes
 from limbkin.model.regimes import BUILTIN
 from limbkin.simulate import simulate
 
-GOLDEN = np.load(Path(__file__).resolve().parents[1] / "data" / "golden_outputs.npz")
+GOLDEN_PATH = Path(__file__).resolve().parents[1] / "data" / "golden_outputs.npz"
+GOLDEN = np.load(GOLDEN_PATH)
 CASES = sorted({k.split("/")[0] for k in GOLDEN.files if k != "__commit__"})
 FIELDS = ("time", "mean", "cov", "ess", "loglik_increments", "n_missing", "minor_mode",
           "regime_probs")
@@ -86,3 +98,27 @@ def test_outputs_unchanged(case):
             assert got is None, f"{case}: {field} is new"
             continue
         np.testing.assert_array_equal(np.asarray(got), GOLDEN[key], err_msg=f"{case}: {field}")
+
+
+def regenerate(cases, path=GOLDEN_PATH):
+    """Re-record ``cases`` (each run by :func:`run_case`) in the golden file; every other
+    case's arrays and ``__commit__`` are kept as they are.  A field whose result is None is
+    left out, as :func:`test_outputs_unchanged` expects."""
+    unknown = sorted(set(cases) - set(CASES))
+    if unknown:
+        raise SystemExit(f"not golden cases: {', '.join(unknown)}")
+    arrays = {k: GOLDEN[k] for k in GOLDEN.files}
+    for case in cases:
+        res = run_case(case)
+        for field in FIELDS:
+            arrays.pop(f"{case}/{field}", None)
+            got = getattr(res, field)
+            if got is not None:
+                arrays[f"{case}/{field}"] = np.asarray(got)
+    tmp = Path(path).with_name(Path(path).name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    regenerate(sys.argv[1:])
