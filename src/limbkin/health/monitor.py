@@ -43,6 +43,7 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
+from ..estimators.particle import DEGENERATE_ESS
 from ..model import kinematics as kin
 from ..model.limb import LimbModel
 
@@ -57,7 +58,7 @@ class HealthSettings:
 
     nis_window: int = 100
     quantile: float = 0.999
-    degenerate_ess: float = 5.0
+    degenerate_ess: float = DEGENERATE_ESS
     sd_floor: tuple = (1e-4, 1e-3, 1e-2)      # rad, rad/s, rad/s^2 (both segments)
 
     @property
