@@ -19,14 +19,14 @@ from .estimators import estimate
 
 
 def _one(args):
-    model, t, Z, method, n_particles, seed, x0, guard, options = args
+    model, t, Z, method, n_particles, seed, x0, guard, screening, options = args
     if guard:
         from .health import guarded_estimate
 
         def run(tt, zz, s, x):
             return estimate(method, model, tt, zz, n_particles=n_particles, seed=s, x0=x, **options)
 
-        return guarded_estimate(run, model, t, Z, seed=seed, x0=x0)
+        return guarded_estimate(run, model, t, Z, seed=seed, x0=x0, screening=screening)
     return estimate(method, model, t, Z, n_particles=n_particles, seed=seed, x0=x0, **options)
 
 
@@ -37,18 +37,18 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def run_batch(jobs, method="c-erpf", *, n_particles=None, seed=0, seeds=None, x0s=None,
-              workers=None, progress=None, guard=False, **options):
+              workers=None, progress=None, guard=False, screening=None, **options):
     """Filter every ``(model, times, Z)`` of ``jobs``; returns the FilterResults in order.
 
     ``workers=1`` runs in this process; more use a process pool (each job is pickled).
     ``guard``: screen, restart at gaps and assess each result as :func:`limbkin.estimate`
-    does (:mod:`limbkin.health`); False: the raw method.
+    does (:mod:`limbkin.health`; ``screening``: its ScreenSettings); False: the raw method.
     """
     jobs = list(jobs)
     seeds = list(seeds) if seeds is not None else [seed + k for k in range(len(jobs))]
     x0s = list(x0s) if x0s is not None else [None] * len(jobs)
     workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
-    args = [(*jobs[k], method, n_particles, seeds[k], x0s[k], guard, options) for k in range(len(jobs))]
+    args = [(*jobs[k], method, n_particles, seeds[k], x0s[k], guard, screening, options) for k in range(len(jobs))]
     if workers == 1:
         it = args if progress is None else progress(args)
         return [_one(a) for a in it]

@@ -251,3 +251,26 @@ def test_the_stream_gives_exactly_what_estimate_gives(mode):
     np.testing.assert_array_equal(np.array([a.flags for a in answers]), whole.health.flags)
     np.testing.assert_array_equal(np.array([a.nis for a in answers]), whole.health.nis)
     assert whole.health.restart[400] and whole.health.saturated[50] and whole.health.rejected[60]
+
+
+def test_the_sensor_range_and_gap_limit_are_command_line_options(tmp_path, capsys):
+    from limbkin.cli.main import main
+
+    t, Z, _ = _recording(8.0)
+    t = t.copy()
+    t[200:] += 4.0
+    df = pd.DataFrame(Z, columns=I2A.channels)
+    df.insert(0, "time", t)
+    df.to_csv(tmp_path / "rec.csv", index=False)
+    big = int((np.abs(Z) >= 0.995 * 1.0 * G).any(axis=1).sum())
+    assert big > 0
+    args = ["estimate", str(tmp_path / "rec.csv"), "--method", "c-ekf", "-o", str(tmp_path / "e.csv")]
+    assert main(args + ["--acc-range", "1.0", "--max-gap", "5"]) == 0
+    est = pd.read_csv(tmp_path / "e.csv")
+    assert (est["saturated"] > 0).sum() == big and est["restart"].sum() == 0
+    assert main(args) == 0
+    est = pd.read_csv(tmp_path / "e.csv")
+    assert est["saturated"].sum() == 0 and est["restart"].tolist().index(1) == 200
+    with pytest.raises(SystemExit) as e:
+        main(args + ["--max-gap", "-2"])
+    assert e.value.code == 2 and "--max-gap" in capsys.readouterr().err

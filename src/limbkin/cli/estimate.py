@@ -6,8 +6,32 @@ from pathlib import Path
 
 from .. import registry
 from ..errors import InputError
-from .common import estimator_args, estimator_options, fmt, positive_int, window
+from .common import estimator_args, estimator_options, fmt, positive_float, positive_int, window
 from .common import progress as _progress
+
+
+def screening_args(p):
+    """The sensor ranges and the gap limit of the input screening (limbkin.health)."""
+    g = p.add_argument_group("input screening (docs/health.md)")
+    g.add_argument("--acc-range", type=positive_float, default=None, metavar="G",
+                   help="accelerometers' full-scale range in g: readings at it are clipped and "
+                        "not used (default 8)")
+    g.add_argument("--gyro-range", type=positive_float, default=None, metavar="DEG_S",
+                   help="gyroscopes' full-scale range in deg/s (default 2000)")
+    g.add_argument("--max-gap", type=positive_float, default=None, metavar="SECONDS",
+                   help="a time step longer than this restarts the estimate from the prior "
+                        "(default 3)")
+
+
+def screening(a):
+    """ScreenSettings from the command line's screening options."""
+    import math
+
+    from ..health import ScreenSettings
+
+    pairs = (("acc_range_g", a.acc_range), ("max_gap_s", a.max_gap),
+             ("gyro_range", None if a.gyro_range is None else math.radians(a.gyro_range)))
+    return ScreenSettings(**{k: v for k, v in pairs if v is not None})
 
 
 def add_parsers(sub) -> dict:
@@ -26,6 +50,7 @@ def add_parsers(sub) -> dict:
     e.add_argument("--init-from", help="truth CSV whose first row is the initial state x0; "
                    "without it the prior uses no ground truth (at rest, posture from the first sample)")
     e.add_argument("-o", "--output", required=True, help="estimate CSV to write")
+    screening_args(e)
 
     bt = sub.add_parser("batch", help="reconstruct many recordings at once on all cores", **fmt(
         "Estimate several recordings together (one filter per recording, spread over the "
@@ -36,6 +61,7 @@ def add_parsers(sub) -> dict:
     bt.add_argument("--workers", type=positive_int, help="parallel filters (default: all cores)")
     bt.add_argument("-o", "--outdir", required=True,
                     help="folder for the estimates (NAME.est.csv for each NAME.csv)")
+    screening_args(bt)
 
     sub.add_parser("methods", help="list the methods, their options and the recommended ones", **fmt(
         "Print the method registry: name, kind (online / lagged / offline), the transitions it "
@@ -45,7 +71,7 @@ def add_parsers(sub) -> dict:
 
 
 def run_estimate(recording, layout, out, *, mode="offline", method=None, transition=None,
-                 particles=None, seed=0, init_from=None, window_s="auto", **opts):
+                 particles=None, seed=0, init_from=None, window_s="auto", screening=None, **opts):
     """Read, estimate (the mode's recommended method, or ``method``) and write; returns the
     result."""
     from ..api import choose, estimate, read_recording
@@ -58,14 +84,16 @@ def run_estimate(recording, layout, out, *, mode="offline", method=None, transit
               f"(only {', '.join(registry.names(posture=True))} do)", file=sys.stderr)
     x0 = read_initial_state(init_from) if init_from else None
     res = estimate(rec, mode, method=name, transition=tr, n_particles=particles, seed=seed, x0=x0,
-                   window_s=window_s, progress=_progress(len(rec.time), name), **opts)
+                   window_s=window_s, progress=_progress(len(rec.time), name), screening=screening,
+                   **opts)
     write_estimate(out, res)
     return res
 
 def cmd_estimate(a):
     res = run_estimate(a.recording, a.layout, a.output, mode=a.mode, method=a.method,
                        transition=a.transition, particles=a.particles, seed=a.seed,
-                       init_from=a.init_from, window_s=window(a), **estimator_options(a))
+                       init_from=a.init_from, window_s=window(a), screening=screening(a),
+                       **estimator_options(a))
     extra = ""
     if res.is_particle:
         extra = (f"; mean ESS {res.ess.mean():.0f} of {res.n_particles}, resampled at "
@@ -102,6 +130,7 @@ def cmd_batch(a):
         prog = lambda futs: tqdm(futs, desc="batch", unit="recording", file=sys.stderr, leave=False)  # noqa: E731
     results = run_batch(jobs, method, n_particles=a.particles, seed=a.seed, workers=a.workers,
                         progress=prog, window_s=window_for(method, window(a)), guard=True,
+                        screening=screening(a),
                         **estimator_options(a))
     for name, res in zip(names, results):
         write_estimate(outdir / f"{name}.est.csv", res)

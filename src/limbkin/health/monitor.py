@@ -162,6 +162,14 @@ def prediction_q(model: LimbModel) -> np.ndarray:
     return np.concatenate([r.q_table(0).max(axis=0), r.q_table(1).max(axis=0)])
 
 
+def _solve_one(S, y):
+    """S^-1 y for one step; least squares where S is singular."""
+    try:
+        return np.linalg.solve(S[None], y[None, :, None])[0, :, 0]
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(S, y, rcond=None)[0]
+
+
 def step_nis(model: LimbModel, time, Z, mean, cov, chunk: int = 65536):
     """(nis_t, m_t) for t >= 1 of one segment (module doc); index 0 gets (0, 0)."""
     T = len(time)
@@ -188,7 +196,10 @@ def step_nis(model: LimbModel, time, Z, mean, cov, chunk: int = 65536):
         y = np.where(ok, y, 0.0)
         good = np.all(np.isfinite(S), axis=(1, 2))
         S[~good] = np.eye(len(R))
-        sol = np.linalg.solve(S, y[..., None])[..., 0]
+        try:
+            sol = np.linalg.solve(S, y[..., None])[..., 0]
+        except np.linalg.LinAlgError:        # a singular S (a step of hours): row by row
+            sol = np.stack([_solve_one(S[i], y[i]) for i in range(len(y))])
         nis[a:b] = np.where(good, np.einsum("ti,ti->t", y, sol), np.inf)
         used[a:b] = ok.sum(1)
     return nis, used
