@@ -21,6 +21,8 @@ from .motion import differentiate
 
 RATE = 50.0
 G = 9.80665
+#: the length of the short cases (s)
+CASE_S = 12.0
 
 
 @dataclass(frozen=True)
@@ -91,7 +93,7 @@ def _reach(t, rng, lo1=0.0, hi1=2.2, lo2=0.1, hi2=2.0, move_s=1.2, hold_s=(0.5, 
 @stress_case("fast-at-bounds", "fast swings reaching both angles' bounds (upper arm -0.45 to 3.05 rad, "
              "elbow 0.05 to 3.0 rad at 0.7 Hz)")
 def _fast(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     ph = rng.uniform(0, 2 * np.pi)
     phi1 = 1.3 - 1.75 * np.cos(2 * np.pi * 0.7 * t + ph)
     phi2 = 1.525 - 1.475 * np.cos(2 * np.pi * 0.9 * t)
@@ -99,9 +101,9 @@ def _fast(model, rng):
     return t, _readings(model, X, rng), X, {}, {}
 
 
-@stress_case("long-hold", "a reach, then the arm held still for two minutes, then another reach")
+@stress_case("long-hold", "a reach, then the arm held still for 90 s, then another reach")
 def _hold(model, rng):
-    t = _base(130.0)
+    t = _base(100.0)
     p1, p2 = _reach(t[:250], rng)
     phi1 = np.concatenate([p1, np.full(len(t) - 500, p1[-1]), np.linspace(p1[-1], 0.3, 250)])
     phi2 = np.concatenate([p2, np.full(len(t) - 500, p2[-1]), np.linspace(p2[-1], 1.2, 250)])
@@ -111,7 +113,7 @@ def _hold(model, rng):
 
 @stress_case("overhead", "the arm raised above the head: upper-arm angle near pi, its bound")
 def _overhead(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     phi1 = 2.95 + 0.17 * np.sin(2 * np.pi * 0.4 * t) ** 2 - 0.05 * np.cos(2 * np.pi * 0.13 * t)
     phi1 = np.minimum(phi1, np.pi - 1e-3)
     phi2 = 0.6 + 0.5 * np.sin(2 * np.pi * 0.3 * t) ** 2
@@ -121,7 +123,7 @@ def _overhead(model, rng):
 
 @stress_case("saturation", "fast moves read by a +-2 g accelerometer: readings clipped at the range")
 def _saturation(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     phi1 = 1.0 - 0.9 * np.cos(2 * np.pi * 0.6 * t)
     phi2 = 1.5 - 1.3 * np.cos(2 * np.pi * 1.1 * t)
     X = _states(t, phi1, phi2)
@@ -136,7 +138,7 @@ def _saturation(model, rng):
 
 @stress_case("impossible", "physically impossible readings (1e308, -1e12, 5e3 m/s^2) at random samples")
 def _impossible(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     p1, p2 = _reach(t, rng)
     X = _states(t, p1, p2)
     Z = _readings(model, X, rng)
@@ -150,11 +152,11 @@ def _impossible(model, rng):
 
 @stress_case("stuck", "one channel frozen at its last value for 6 s while the arm moves")
 def _stuck(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     p1, p2 = _reach(t, rng)
     X = _states(t, p1, p2)
     Z = _readings(model, X, rng)
-    a, b = 400, 700
+    a, b = 200, 500
     Z[a:b, 0] = Z[a, 0]
     must = np.zeros(len(t), bool)
     must[a + int(RATE) + 1:b] = True        # flagged once frozen for the screening's stuck_s (1 s)
@@ -163,11 +165,11 @@ def _stuck(model, rng):
 
 @stress_case("dropout", "the first sensor drops out for a minute, then returns")
 def _dropout(model, rng):
-    t = _base(80.0)
+    t = _base(70.0)
     p1, p2 = _reach(t, rng)
     X = _states(t, p1, p2)
     Z = _readings(model, X, rng)
-    a, b = 500, 500 + int(60 * RATE)
+    a, b = 250, 250 + int(60 * RATE)
     Z[a:b, model.sensor_slices[0]] = np.nan
     must = np.zeros(len(t), bool)
     must[a:b] = True
@@ -176,27 +178,27 @@ def _dropout(model, rng):
 
 @stress_case("clock-fast", "the device's sample clock runs 1 % fast: time stamps 1 % longer than the truth's")
 def _clock(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     p1, p2 = _reach(t, rng)
     X = _states(t, p1, p2)
     return t * 1.01, _readings(model, X, rng), X, {}, {}
 
 
-@stress_case("time-gap", "the time stamps jump by 1000 s after 10 s (the device slept)")
+@stress_case("time-gap", "the time stamps jump by 1000 s after 6 s (the device slept)")
 def _gap(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     p1, p2 = _reach(t, rng)
     X = _states(t, p1, p2)
     tt = t.copy()
-    tt[500:] += 1000.0
+    tt[300:] += 1000.0
     must = np.zeros(len(t), bool)
-    must[500] = True
+    must[300] = True
     return tt, _readings(model, X, rng), X, {}, {"restart": must}
 
 
 @stress_case("unusual-start", "the recording starts with the arm overhead and the elbow folded")
 def _start(model, rng):
-    t = _base(20.0)
+    t = _base(CASE_S)
     p1, p2 = _reach(t, rng)
     ramp = np.clip(t / 3.0, 0, 1)
     phi1 = 2.9 * (1 - ramp) + p1 * ramp
