@@ -7,6 +7,7 @@ the date and the processor; never edit one by hand.  Pages:
 * ``table5-protocol.md``, ``table5-reaching.md``, ``table5-sinusoidal.md``: Table 5's
   methods on I2A (the paper's four and limbkin's own) on the paper's protocol motion and
   on free reaching and sinusoidal arm motion (evaluation seeds 0 .. runs-1);
+* ``stress.md``: every method on every stress case (:mod:`experiments.stress`);
 * ``pendulum.md`` and ``walking.md`` from :mod:`experiments.pendulum` and
   :mod:`experiments.walking`, where their data are beside the project (``../shared/data``).
 
@@ -27,7 +28,7 @@ from experiments.common import markdown_header  # noqa: E402
 from limbkin.reproduce import format_reproduction, reproduce  # noqa: E402
 
 PAGES = ("choosing-a-method", "table4", "table5-protocol", "table5-reaching", "table5-sinusoidal",
-         "pendulum", "walking")
+         "pendulum", "walking", "stress")
 
 
 def provenance(command: str) -> str:
@@ -98,6 +99,11 @@ def main(argv=None) -> int:
             text = table_page(4, "protocol", a.runs, a.duration, a.workers)
         elif page.startswith("table5-"):
             text = table_page(5, page.split("-", 1)[1], a.runs, a.duration, a.workers)
+        elif page == "stress":
+            from experiments.stress import main as stress_main
+
+            stress_main([])
+            continue
         elif page in ("pendulum", "walking"):
             script = ROOT / "experiments" / f"{page}.py"
             r = subprocess.run([sys.executable, str(script), "--markdown", str(out / f"{page}.md")], cwd=ROOT)
