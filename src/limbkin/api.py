@@ -216,8 +216,20 @@ def stream(layout, mode: str = "online", *, method: str | None = None,
     info = registry.METHODS[name]
     info.build_settings(options)
     md = with_transition(model, tr)
-
-    def make(s, x):
-        return info.make(md, n_particles=n_particles, seed=s, x0=x, **options)
-
+    make = MethodMaker(name, md, n_particles, dict(options))
     return GuardedStream(make, md, info.kind, seed=seed, x0=x0, screening=screening, health=health)
+
+
+@dataclass(frozen=True)
+class MethodMaker:
+    """Builds ``method`` on ``model`` for a seed and an initial state: what a stream calls
+    at each segment (a plain object, so a stream can be pickled for a checkpoint)."""
+
+    method: str
+    model: LimbModel
+    n_particles: int | None
+    options: dict
+
+    def __call__(self, seed: int, x0=None):
+        return registry.METHODS[self.method].make(self.model, n_particles=self.n_particles,
+                                                  seed=seed, x0=x0, **self.options)

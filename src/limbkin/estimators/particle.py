@@ -190,6 +190,23 @@ class ParticleFilter(OnlineFilter):
                                  model.upper_length, model.gravity, ess_threshold,
                                  float(regularise), self.bandwidth, self.shrink, DEGENERATE_ESS])
 
+    def __getstate__(self):
+        """The filter's state for a checkpoint (pickle): everything but the compiled
+        kernels and the thread pool, which :meth:`__setstate__` rebuilds."""
+        state = self.__dict__.copy()
+        for k in ("_k", "_gen", "_pool"):
+            state.pop(k, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if self.backend == "numba":
+            from . import codegen, kernels
+
+            self._k = kernels
+            self._gen = codegen.kernels_for(self.model.structure)
+        self._pool = ThreadPoolExecutor(self.threads) if (self.threads > 1 and self.backend == "numba") else None
+
     @property
     def n_particles(self) -> int:
         return self.N

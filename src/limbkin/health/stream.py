@@ -11,6 +11,7 @@ reported answer (jump limit, NIS prediction) and the last ``nis_window - 1`` NIS
 """
 from __future__ import annotations
 
+import pickle
 from collections import deque
 from typing import NamedTuple
 
@@ -80,6 +81,22 @@ class GuardedStream:
     def flush(self) -> list[Answer]:
         """Answer every sample still waiting (the end of the stream)."""
         return self._finish_segment()
+
+    def snapshot(self) -> bytes:
+        """The whole stream's state as bytes (a checkpoint): the estimator (particles,
+        weights, the random stream's position, buffers), the screening's runs, the samples
+        awaiting answers and the health window.  :meth:`restore` of it, fed the same
+        samples, gives the same answers bit for bit as the stream it was taken from."""
+        return pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def restore(blob: bytes) -> "GuardedStream":
+        """The stream a :meth:`snapshot` was taken of (only restore checkpoints you wrote:
+        unpickling runs code)."""
+        st = pickle.loads(blob)
+        if not isinstance(st, GuardedStream):
+            raise TypeError("not a limbkin stream checkpoint")
+        return st
 
     def _finish_segment(self) -> list[Answer]:
         if self.est is None or self.kind == "online":
