@@ -1,0 +1,248 @@
+"""``limbkin serve hub.toml``: the home hub's service on an MQTT broker.
+
+For each configured wearer the service subscribes to ``limbkin/<home>/<wearer>/samples``
+(QoS 1, a persistent session under a fixed client id, so the broker queues samples while
+the service is away) and publishes each answer on ``limbkin/<home>/<wearer>/estimates``
+(QoS 1) and its state on the retained ``limbkin/<home>/<wearer>/status``; the service's
+last will marks every status ``offline``.
+
+Nothing is lost: a message is acknowledged to the broker only after its samples (and the
+answers that became final) are committed to the store; every ``checkpoint_s`` seconds of
+data the wearer's whole pipeline is checkpointed in the same transaction.  After a crash
+the service restores each wearer's checkpoint and feeds it the raw samples stored since,
+which gives the same answers (the store keeps each seq's answer once), then takes the
+messages the broker redelivers.  A broker restart is ridden out by reconnecting with
+backoff (1 s to 30 s).
+
+Messages are processed on one worker thread in arrival order; the network thread only
+queues them.  ``SIGINT`` / ``SIGTERM``: finish the queue, checkpoint, publish ``stopped``,
+disconnect, exit 0.
+"""
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+from ..errors import InputError
+from .config import HubConfig
+from .store import Store
+from .wearer import MessageError, WearerPipeline, parse_samples
+
+
+def topic(home, wearer, kind):
+    return f"limbkin/{home}/{wearer}/{kind}"
+
+
+class Wearer:
+    """A configured wearer: its pipeline and bookkeeping."""
+
+    def __init__(self, cfg, store: Store):
+        self.cfg = cfg
+        cp = store.checkpoint(cfg.home, cfg.wearer)
+        if cp is not None:
+            self.pipe = WearerPipeline.restore(cp[1])
+            self.restored = cp[0]
+        else:
+            self.pipe = WearerPipeline(cfg)
+            self.restored = None
+        store.set_channels(cfg.home, cfg.wearer, self.pipe.channels)
+        self.last_checkpoint_time = self.pipe.last_time
+        self.answered = None
+        self.errors = []
+        self.flag_counts = {}
+        self.duplicates = 0
+
+
+class Hub:
+    """The service (module doc)."""
+
+    def __init__(self, cfg: HubConfig, log=None):
+        import paho.mqtt.client as mqtt
+
+        self.cfg = cfg
+        self.log = log or (lambda m: print(f"limbkin serve: {m}", file=sys.stderr, flush=True))
+        self.store = Store(cfg.store.path)
+        self.wearers = {w.key: Wearer(w, self.store) for w in cfg.wearers}
+        self.queue = queue.Queue()
+        self.stopping = threading.Event()
+        b = cfg.broker
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=b.client_id,
+                                  clean_session=False, manual_ack=True)
+        if b.username:
+            self.client.username_pw_set(b.username, b.password)
+        if b.tls:
+            self.client.tls_set(ca_certs=b.ca_file)
+        for w in self.wearers.values():
+            self.client.will_set(topic(w.cfg.home, w.cfg.wearer, "status"),
+                                 json.dumps({"state": "offline"}), qos=1, retain=True)
+            break   # MQTT has one will per connection: the first wearer's; stop() marks all
+        self.client.reconnect_delay_set(1, 30)
+        self.client.max_queued_messages_set(0)
+        self.client.on_connect = self._on_connect
+        self.client.on_message = self._on_message
+        self.client.on_disconnect = self._on_disconnect
+        self.connected = threading.Event()
+
+    # ---- network thread ------------------------------------------------------------
+    def _on_connect(self, client, userdata, flags, reason, props):
+        if reason.is_failure:
+            self.log(f"broker refused the connection: {reason}")
+            return
+        subs = [(topic(w.cfg.home, w.cfg.wearer, "samples"), 1) for w in self.wearers.values()]
+        client.subscribe(subs)
+        for w in self.wearers.values():
+            self._status(w, "online")
+        self.connected.set()
+        self.log(f"connected to {self.cfg.broker.host}:{self.cfg.broker.port}, "
+                 f"{len(subs)} wearer(s)")
+
+    def _on_disconnect(self, client, userdata, flags, reason, props):
+        self.connected.clear()
+        if not self.stopping.is_set():
+            self.log(f"disconnected ({reason}); reconnecting")
+
+    def _on_message(self, client, userdata, msg):
+        self.queue.put(msg)
+
+    # ---- worker ----------------------------------------------------------------------
+    def recover(self):
+        """Feed each restored wearer the raw samples stored after its checkpoint."""
+        for w in self.wearers.values():
+            if w.restored is None:
+                continue
+            nxt = w.pipe.next_seq if w.pipe.next_seq is not None else -(2**62)
+            rows = [r for r in self.store.raw_since(w.cfg.home, w.cfg.wearer, nxt)
+                    if r[0] not in w.pipe.buffer]
+            if rows:
+                seq = np.array([r[0] for r in rows], np.int64)
+                t = np.array([r[1] for r in rows])
+                Z = np.array([r[2] for r in rows])
+                w.pipe.accept(seq, t, Z)
+            answers = w.pipe.release()
+            self.store.begin()
+            new = self.store.add_answers(w.cfg.home, w.cfg.wearer, answers)
+            self.store.commit()
+            self.log(f"{w.cfg.key}: restored from the checkpoint at seq {w.restored}, "
+                     f"{len(rows)} stored samples re-fed, {sum(new)} answers recovered")
+
+    def process(self, msg):
+        parts = msg.topic.split("/")
+        key = "/".join(parts[1:3]) if len(parts) == 4 else None
+        w = self.wearers.get(key)
+        if w is None:
+            self.client.ack(msg.mid, msg.qos)
+            return
+        try:
+            seq, t, Z = parse_samples(msg.payload, w.pipe.channels)
+        except MessageError as e:
+            w.errors = (w.errors + [f"malformed message: {e}"])[-5:]
+            self.client.ack(msg.mid, msg.qos)
+            self._status(w, "online")
+            return
+        rows = w.pipe.accept(seq, t, Z)
+        w.duplicates += len(seq) - len(rows)
+        answers = w.pipe.release()
+        if w.pipe.notes:
+            w.errors = (w.errors + w.pipe.notes)[-5:]
+            w.pipe.notes.clear()
+        self.store.begin()
+        self.store.add_raw(w.cfg.home, w.cfg.wearer, rows)
+        new = self.store.add_answers(w.cfg.home, w.cfg.wearer, answers)
+        lt = w.pipe.last_time
+        if lt is not None and (w.last_checkpoint_time is None
+                               or lt - w.last_checkpoint_time >= self.cfg.store.checkpoint_s):
+            self.store.save_checkpoint(w.cfg.home, w.cfg.wearer, w.pipe.next_seq, w.pipe.snapshot())
+            w.last_checkpoint_time = lt
+        self.store.commit()
+        self.client.ack(msg.mid, msg.qos)
+        fresh = [a for a, n in zip(answers, new) if n]
+        if fresh:
+            self._publish(w, fresh)
+        self._status(w, "online")
+
+    def _publish(self, w, answers):
+        from ..model.kinematics import STATE_NAMES
+
+        out = {"seq": [int(s) for s, _ in answers], "time": [float(a.estimate.time) for _, a in answers]}
+        M = np.array([a.estimate.mean for _, a in answers])
+        S = np.array([a.estimate.sd for _, a in answers])
+        for i, c in enumerate(STATE_NAMES):
+            out[c] = M[:, i].tolist()
+        for i, c in enumerate(STATE_NAMES):
+            out[f"{c}_sd"] = S[:, i].tolist()
+        out["n_missing"] = [int(a.estimate.n_missing) for _, a in answers]
+        out["nis"] = [None if not np.isfinite(a.nis) else float(a.nis) for _, a in answers]
+        out["flags"] = [int(a.flags) for _, a in answers]
+        for _, a in answers:
+            for name in ("restart", "saturated", "rejected", "diverged", "degenerate", "floored", "jump"):
+                if getattr(a, name):
+                    w.flag_counts[name] = w.flag_counts.get(name, 0) + 1
+        w.answered = int(answers[-1][0])
+        self.client.publish(topic(w.cfg.home, w.cfg.wearer, "estimates"), json.dumps(out), qos=1)
+
+    def _status(self, w, state):
+        body = {"state": state, "method": w.pipe.method, "mode": w.cfg.mode,
+                "last_seq_answered": w.answered, "next_seq": w.pipe.next_seq,
+                "waiting": len(w.pipe.buffer), "duplicates": w.duplicates,
+                "flags": w.flag_counts, "errors": w.errors, "backlog": self.queue.qsize()}
+        self.client.publish(topic(w.cfg.home, w.cfg.wearer, "status"), json.dumps(body), qos=1, retain=True)
+
+    # ---- lifecycle -------------------------------------------------------------------
+    def run(self) -> int:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.stopping.set())
+        self.recover()
+        b = self.cfg.broker
+        try:
+            self.client.connect(b.host, b.port, keepalive=b.keepalive)
+        except OSError as e:
+            self.log(f"cannot reach the broker at {b.host}:{b.port} ({e}); retrying")
+            self.client.connect_async(b.host, b.port, keepalive=b.keepalive)
+        self.client.loop_start()
+        try:
+            while not self.stopping.is_set():
+                try:
+                    msg = self.queue.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                self.process(msg)
+            while True:                        # finish what was received
+                try:
+                    self.process(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+        finally:
+            self.shutdown()
+        return 0
+
+    def shutdown(self):
+        self.store.begin()
+        for w in self.wearers.values():
+            if w.pipe.next_seq is not None:
+                self.store.save_checkpoint(w.cfg.home, w.cfg.wearer, w.pipe.next_seq, w.pipe.snapshot())
+        self.store.commit()
+        for w in self.wearers.values():
+            self._status(w, "stopped")
+        time.sleep(0.2)
+        self.client.disconnect()
+        self.client.loop_stop()
+        self.store.close()
+        self.log("stopped (checkpointed)")
+
+
+def serve(path) -> int:
+    from .config import load_config
+
+    cfg = load_config(path)
+    for w in cfg.wearers:          # a bad layout or method fails before anything starts
+        try:
+            WearerPipeline(w)
+        except InputError as e:
+            raise InputError(f"{path}: [[wearers]] {w.key}: {e}") from None
+    return Hub(cfg).run()
