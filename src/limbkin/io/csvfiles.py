@@ -23,6 +23,7 @@ number in the file, header = line 1) and column.
 from __future__ import annotations
 
 import csv
+import io
 import sys
 from pathlib import Path
 
@@ -35,84 +36,136 @@ from ..model.kinematics import STATE_NAMES
 SD_NAMES = tuple(f"{c}_sd" for c in STATE_NAMES)
 
 
-def _read_table(path) -> pd.DataFrame:
+def read_rows(path, delimiter=","):
+    """The cells of every row of a delimited text file (UTF-8, an optional BOM), blank lines
+    included: row ``k`` is file line ``k + 1`` (a cell never holds a line break).  Cells keep
+    their text but for leading blanks.  Every problem is an :class:`InputError` naming the
+    file (and the line)."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: file not found")
     try:
-        df = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
-    except pd.errors.EmptyDataError:
-        raise InputError(f"{path}: the file is empty (expected a header row and data rows)") from None
-    except pd.errors.ParserError as e:
-        raise InputError(f"{path}: not a valid CSV table ({e})") from None
+        text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
-        raise InputError(f"{path}: not a text CSV file") from None
-    with open(path, newline="") as fh:
-        header = [c.strip() for c in next(csv.reader(fh), [])]
+        raise InputError(f"{path}: not a text file (expected UTF-8 text)") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror or e})") from None
+
+    def reader():
+        return csv.reader(io.StringIO(text, newline=""), delimiter=delimiter, skipinitialspace=True,
+                          strict=True)
+    try:
+        rows = list(reader())
+    except csv.Error as e:    # again row by row, for the line where the bad row starts
+        err, r, line = e, reader(), 1
+        try:
+            for _ in r:
+                line = r.line_num + 1
+        except csv.Error as e2:
+            err = e2
+        raise InputError(f"{path}: row {line}: not a valid CSV row ({err})") from None
+    if '"' in text:     # only a quoted cell can hold a line break
+        for k, cells in enumerate(rows):
+            if any("\n" in c or "\r" in c for c in cells):
+                raise InputError(f"{path}: row {k + 1}: a quoted cell runs over several lines "
+                                 "(a quote not closed?)")
+    return rows
+
+
+def is_blank(cells) -> bool:
+    """A blank line (or one of blanks only): no sample, skipped."""
+    return len(cells) <= 1 and not "".join(cells).strip()
+
+
+def _read_table(path):
+    """({column name: its cells as text}, in the header's order; the file line of each row)."""
+    rows = read_rows(path)
+    lengths = np.fromiter(map(len, rows), int, len(rows))
+    holds = np.ones(len(rows), bool)      # the rows that hold cells (not blank)
+    holds[[k for k in np.flatnonzero(lengths <= 1) if is_blank(rows[k])]] = False
+    keep = np.flatnonzero(holds)
+    if not keep.size:
+        raise InputError(f"{path}: the file is empty (expected a header row and data rows)")
+    header = [c.strip() for c in rows[keep[0]]]
     seen = set()
     for c in header:
         if c in seen:
             raise InputError(f"{path}: column '{c}' appears more than once in the header")
         seen.add(c)
-    df.columns = [str(c).strip() for c in df.columns]
-    if len(df) == 0:
+    data = [rows[k] for k in keep[1:].tolist()]
+    if not data:
         raise InputError(f"{path}: no data rows after the header")
-    return df
+    short_long = np.flatnonzero(np.fromiter(map(len, data), int, len(data)) != len(header))
+    if short_long.size:
+        k = short_long[0]
+        raise InputError(f"{path}: row {keep[k + 1] + 1}: {len(data[k])} cells, but the header has "
+                         f"{len(header)} columns (a missing value is an empty cell)")
+    return dict(zip(header, zip(*data))), keep[1:] + 1
 
 
-def parse_numbers(cells: pd.Series, path, column: str, first_row: int,
-                  allow_missing: bool) -> np.ndarray:
-    """Text cells (one column) as floats.  ``''``, ``nan``, ``na``, ``n/a`` are missing (NaN)
-    if allowed; anything else unparsable, or infinite, is an error naming file, row
-    (``first_row`` is the file line of the first cell) and ``column`` (its description)."""
-    raw = cells.str.strip()
-    vals = pd.to_numeric(raw, errors="coerce").to_numpy(float)
-    empty = raw.str.lower().isin(["", "nan", "na", "n/a"]).to_numpy()
+def _row(first_row, i: int) -> int:
+    return int(first_row[i]) if np.ndim(first_row) else i + first_row
+
+
+MISSING = frozenset({"", "nan", "na", "n/a"})
+
+
+def parse_numbers(cells, path, column: str, first_row, allow_missing: bool) -> np.ndarray:
+    """Text cells (one column, a sequence of str) as floats.  ``''``, ``nan``, ``na``,
+    ``n/a`` are missing (NaN) if allowed; anything else unparsable, or infinite, is an error
+    naming file, row (``first_row``: the file line of the first cell, or an array of every
+    cell's line) and ``column`` (its description)."""
+    raw = list(cells)
+    vals = pd.to_numeric(pd.Series(raw, dtype=object), errors="coerce").to_numpy(float)
+    empty = np.zeros(len(raw), bool)
+    nan = np.flatnonzero(np.isnan(vals))
+    empty[nan] = [raw[i].strip().lower() in MISSING for i in nan]
     for bad, what in ((np.isnan(vals) & ~empty, "expected a number"),
                       (np.isinf(vals), "expected a finite number"),
                       (empty if not allow_missing else np.zeros_like(empty), "value missing")):
         if bad.any():
             i = int(np.argmax(bad))
-            got = "" if what == "value missing" else f", got {raw.iloc[i]!r}"
-            raise InputError(f"{path}: row {i + first_row}, column {column}: {what}{got}")
+            got = "" if what == "value missing" else f", got {raw[i].strip()!r}"
+            raise InputError(f"{path}: row {_row(first_row, i)}, column {column}: {what}{got}")
     return vals
 
 
-def check_increasing(t, path, column: str, first_row: int):
+def check_increasing(t, path, column: str, first_row):
     """Time stamps must increase strictly; the error names the first offending row."""
     d = np.diff(t)
     if (d <= 0).any():
         i = int(np.argmax(d <= 0)) + 1
-        raise InputError(f"{path}: row {i + first_row}, column {column}: time must increase "
+        raise InputError(f"{path}: row {_row(first_row, i)}, column {column}: time must increase "
                          f"strictly ({t[i]} follows {t[i - 1]})")
 
 
-def _numeric(df: pd.DataFrame, col: str, path, allow_missing: bool) -> np.ndarray:
-    return parse_numbers(df[col], path, f"'{col}'", 2, allow_missing)
+def _numeric(table: dict, col: str, path, rows, allow_missing: bool) -> np.ndarray:
+    return parse_numbers(table[col], path, f"'{col}'", rows, allow_missing)
 
 
-def _time(df, path) -> np.ndarray:
-    if df.columns[0] != "time":
-        raise InputError(f"{path}: the first column must be 'time' (s), found '{df.columns[0]}'")
-    t = _numeric(df, "time", path, allow_missing=False)
-    check_increasing(t, path, "'time'", 2)
+def _time(table, path, rows) -> np.ndarray:
+    first = next(iter(table))
+    if first != "time":
+        raise InputError(f"{path}: the first column must be 'time' (s), found '{first}'")
+    t = _numeric(table, "time", path, rows, allow_missing=False)
+    check_increasing(t, path, "'time'", rows)
     return t
 
 
 def read_recording(path, channels, warn=None):
     """Time (T,) and observations (T, m) ordered as ``channels``; NaN where missing."""
     warn = warn or (lambda msg: print(f"limbkin: warning: {msg}", file=sys.stderr))
-    df = _read_table(path)
-    t = _time(df, path)
-    missing = [c for c in channels if c not in df.columns]
+    table, rows = _read_table(path)
+    t = _time(table, path, rows)
+    missing = [c for c in channels if c not in table]
     if missing:
         raise InputError(f"{path}: column '{missing[0]}' missing: the layout expects "
                          f"{', '.join(channels)} (accelerometers NAME_x, NAME_y in m/s^2, "
                          "gyroscopes NAME in rad/s)")
-    extra = [c for c in df.columns[1:] if c not in channels]
+    extra = [c for c in list(table)[1:] if c not in channels]
     if extra:
         warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
-    Z = np.column_stack([_numeric(df, c, path, allow_missing=True) for c in channels])
+    Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True) for c in channels])
     n_miss = int(np.isnan(Z).sum())
     if n_miss:
         rows = int(np.isnan(Z).any(axis=1).sum())
@@ -123,15 +176,15 @@ def read_recording(path, channels, warn=None):
 
 def read_states(path, with_sd=False):
     """A truth or estimate CSV: time (T,), states (T, 6) and, if asked, sds (T, 6) or None."""
-    df = _read_table(path)
-    t = _time(df, path)
+    table, rows = _read_table(path)
+    t = _time(table, path, rows)
     for c in STATE_NAMES:
-        if c not in df.columns:
+        if c not in table:
             raise InputError(f"{path}: column '{c}' missing: expected time, {', '.join(STATE_NAMES)}")
-    X = np.column_stack([_numeric(df, c, path, allow_missing=True) for c in STATE_NAMES])
+    X = np.column_stack([_numeric(table, c, path, rows, allow_missing=True) for c in STATE_NAMES])
     sd = None
-    if with_sd and all(c in df.columns for c in SD_NAMES):
-        sd = np.column_stack([_numeric(df, c, path, allow_missing=True) for c in SD_NAMES])
+    if with_sd and all(c in table for c in SD_NAMES):
+        sd = np.column_stack([_numeric(table, c, path, rows, allow_missing=True) for c in SD_NAMES])
     return t, X, sd
 
 

@@ -39,7 +39,6 @@ returned (and printed / saved by the command line).
 """
 from __future__ import annotations
 
-import csv
 import math
 import sys
 import tomllib
@@ -47,11 +46,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..errors import InputError
 from ..model.kinematics import rotate
-from .csvfiles import check_increasing, parse_numbers
+from .csvfiles import check_increasing, is_blank, parse_numbers, read_rows
 from .resample import to_uniform, uniform_grid
 
 G0 = 9.80665
@@ -167,15 +165,21 @@ def format_from_toml(path) -> RawFormat | None:
     return format_from_dict(doc, str(path))
 
 
-def _resolve(col, header, path, what):
+def _resolve(col, header, width, path, what):
+    """The 0-based index of a column (a 1-based number or a name of the last header line)
+    among the ``width`` cells of the data rows."""
     if isinstance(col, int):
-        if col > len(header):
-            raise InputError(f"{path}: {what}: column {col} does not exist (the file has {len(header)} columns)")
+        if col > width:
+            raise InputError(f"{path}: {what}: column {col} does not exist (the data rows have {width} cells)")
         return col - 1
     names = list(header)
     if col not in names:
         raise InputError(f"{path}: {what}: no column named {col!r} in the last header line")
-    return names.index(col)
+    i = names.index(col)
+    if i >= width:
+        raise InputError(f"{path}: {what}: column {col!r} is column {i + 1}, but the data rows have "
+                         f"{width} cells")
+    return i
 
 
 def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
@@ -188,32 +192,31 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     """
     warn = warn or (lambda msg: print(f"limbkin: warning: {msg}", file=sys.stderr))
     path = Path(path)
-    if not path.exists():
-        raise InputError(f"{path}: file not found")
-    try:
-        df = pd.read_csv(path, sep=fmt.delimiter, header=None, skiprows=fmt.header_rows, dtype=str,
-                         keep_default_na=False, skipinitialspace=True, engine="python")
-        with open(path, newline="") as fh:
-            head = [row for _, row in zip(range(fmt.header_rows), csv.reader(fh, delimiter=fmt.delimiter))]
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read as a table with delimiter {fmt.delimiter!r} ({e})") from None
-    if len(df) == 0:
+    rows = read_rows(path, fmt.delimiter)
+    head = rows[:fmt.header_rows]
+    data = [(k + 1, cells) for k, cells in enumerate(rows) if k >= fmt.header_rows and not is_blank(cells)]
+    if not data:
         raise InputError(f"{path}: no data rows after {fmt.header_rows} header rows")
+    width = len(data[0][1])
+    for n, cells in data:
+        if len(cells) != width:
+            raise InputError(f"{path}: row {n}: {len(cells)} cells, but the first data row (row "
+                             f"{data[0][0]}) has {width} (delimiter {fmt.delimiter!r})")
+    columns = list(zip(*(cells for _, cells in data)))
+    lines = np.array([n for n, _ in data])
     header = [h.strip() for h in head[-1]] if head else []
-    header += [""] * (df.shape[1] - len(header))
 
     def column(idx, what, allow_missing):
-        return parse_numbers(df.iloc[:, idx], path, f"{idx + 1} ({what})", fmt.header_rows + 1,
-                             allow_missing)
+        return parse_numbers(columns[idx], path, f"{idx + 1} ({what})", lines, allow_missing)
 
     if fmt.bids:
         from ..reference.readers import bids_time
 
-        t, ti = bids_time(path, len(df)), 0
+        t, ti = bids_time(path, len(data)), 0
     else:
-        ti = _resolve(fmt.time_column, header, path, "recording.time_column")
+        ti = _resolve(fmt.time_column, header, width, path, "recording.time_column")
         t = column(ti, "time", allow_missing=False) * fmt.time_scale
-    check_increasing(t, path, f"{ti + 1} (time)", fmt.header_rows + 1)
+    check_increasing(t, path, f"{ti + 1} (time)", lines)
     by_name = {m.name: m for m in fmt.sensors}
     if grid is not None:
         grid = np.asarray(grid, float)
@@ -229,7 +232,7 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
         mp = by_name.get(name)
         if mp is None:
             raise InputError(f"{path}: the layout's sensor {name!r} has no 'columns' mapping")
-        idx = [_resolve(c, header, path, f"sensor {name} columns") for c in mp.columns]
+        idx = [_resolve(c, header, width, path, f"sensor {name} columns") for c in mp.columns]
         V = np.column_stack([column(i, name, True) for i in idx]) * np.array(mp.signs) * mp.scale
         if mp.kind == "accelerometer":
             V = rotate(V, mp.tilt)
