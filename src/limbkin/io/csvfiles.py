@@ -36,6 +36,14 @@ from ..model.kinematics import STATE_NAMES
 SD_NAMES = tuple(f"{c}_sd" for c in STATE_NAMES)
 
 
+#: the largest magnitude of a reading (m/s^2, rad/s; 10^4 g): beyond it no sensor reads, and
+#: the filters' arithmetic would overflow
+READING_LIMIT = 1e5
+#: the largest magnitude of a time stamp (s; about 317 years): beyond it the time is not in
+#: seconds, and the steps' arithmetic would overflow
+TIME_LIMIT = 1e10
+
+
 def read_rows(path, delimiter=","):
     """The cells of every row of a delimited text file (UTF-8, an optional BOM), blank lines
     included: row ``k`` is file line ``k + 1`` (a cell never holds a line break).  Cells keep
@@ -130,6 +138,15 @@ def parse_numbers(cells, path, column: str, first_row, allow_missing: bool) -> n
     return vals
 
 
+def check_range(vals, path, column: str, first_row, limit: float, what: str):
+    """Every finite value within +-``limit``; the error names the first row beyond it."""
+    bad = np.abs(np.asarray(vals, float)) > limit
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{path}: row {_row(first_row, i)}, column {column}: expected {what} of "
+                         f"magnitude at most {limit:g}, got {vals[i]:g}")
+
+
 def check_increasing(t, path, column: str, first_row):
     """Time stamps must increase strictly; the error names the first offending row."""
     d = np.diff(t)
@@ -139,15 +156,18 @@ def check_increasing(t, path, column: str, first_row):
                          f"strictly ({t[i]} follows {t[i - 1]})")
 
 
-def _numeric(table: dict, col: str, path, rows, allow_missing: bool) -> np.ndarray:
-    return parse_numbers(table[col], path, f"'{col}'", rows, allow_missing)
+def _numeric(table: dict, col: str, path, rows, allow_missing: bool, limit=None) -> np.ndarray:
+    vals = parse_numbers(table[col], path, f"'{col}'", rows, allow_missing)
+    if limit:
+        check_range(vals, path, f"'{col}'", rows, *limit)
+    return vals
 
 
 def _time(table, path, rows) -> np.ndarray:
     first = next(iter(table))
     if first != "time":
         raise InputError(f"{path}: the first column must be 'time' (s), found '{first}'")
-    t = _numeric(table, "time", path, rows, allow_missing=False)
+    t = _numeric(table, "time", path, rows, allow_missing=False, limit=(TIME_LIMIT, "a time in s"))
     check_increasing(t, path, "'time'", rows)
     return t
 
@@ -165,7 +185,8 @@ def read_recording(path, channels, warn=None):
     extra = [c for c in list(table)[1:] if c not in channels]
     if extra:
         warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
-    Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True) for c in channels])
+    Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True,
+                                  limit=(READING_LIMIT, "a reading")) for c in channels])
     n_miss = int(np.isnan(Z).sum())
     if n_miss:
         rows = int(np.isnan(Z).any(axis=1).sum())

@@ -49,7 +49,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.kinematics import rotate
-from .csvfiles import check_increasing, is_blank, parse_numbers, read_rows
+from .csvfiles import (READING_LIMIT, TIME_LIMIT, check_increasing, check_range, is_blank,
+                       parse_numbers, read_rows)
 from .resample import to_uniform, uniform_grid
 
 G0 = 9.80665
@@ -216,6 +217,7 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     else:
         ti = _resolve(fmt.time_column, header, width, path, "recording.time_column")
         t = column(ti, "time", allow_missing=False) * fmt.time_scale
+    check_range(t, path, f"{ti + 1} (time)", lines, TIME_LIMIT, "a time in s")
     check_increasing(t, path, f"{ti + 1} (time)", lines)
     by_name = {m.name: m for m in fmt.sensors}
     if grid is not None:
@@ -233,7 +235,10 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
         if mp is None:
             raise InputError(f"{path}: the layout's sensor {name!r} has no 'columns' mapping")
         idx = [_resolve(c, header, width, path, f"sensor {name} columns") for c in mp.columns]
-        V = np.column_stack([column(i, name, True) for i in idx]) * np.array(mp.signs) * mp.scale
+        V = np.column_stack([column(i, name, True) for i in idx])
+        for i, v in zip(idx, V.T):     # in the file's unit, before scaling
+            check_range(v, path, f"{i + 1} ({name})", lines, READING_LIMIT, "a reading")
+        V = V * np.array(mp.signs) * mp.scale
         if mp.kind == "accelerometer":
             V = rotate(V, mp.tilt)
             mag = float(np.nanmedian(np.hypot(V[:, 0], V[:, 1])))
