@@ -98,7 +98,7 @@ def _read_table(path):
     seen = set()
     for c in header:
         if c in seen:
-            raise InputError(f"{path}: column '{c}' appears more than once in the header")
+            raise InputError(f"{path}: column {c!r} appears more than once in the header")
         seen.add(c)
     data = [rows[k] for k in keep[1:].tolist()]
     if not data:
@@ -166,7 +166,7 @@ def _numeric(table: dict, col: str, path, rows, allow_missing: bool, limit=None)
 def _time(table, path, rows) -> np.ndarray:
     first = next(iter(table))
     if first != "time":
-        raise InputError(f"{path}: the first column must be 'time' (s), found '{first}'")
+        raise InputError(f"{path}: the first column must be 'time' (s), found {first!r}")
     t = _numeric(table, "time", path, rows, allow_missing=False, limit=(TIME_LIMIT, "a time in s"))
     check_increasing(t, path, "'time'", rows)
     return t
@@ -182,11 +182,11 @@ def read_recording(path, channels, warn=None):
         raise InputError(f"{path}: column '{missing[0]}' missing: the layout expects "
                          f"{', '.join(channels)} (accelerometers NAME_x, NAME_y in m/s^2, "
                          "gyroscopes NAME in rad/s)")
-    extra = [c for c in list(table)[1:] if c not in channels]
-    if extra:
-        warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
     Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True,
                                   limit=(READING_LIMIT, "a reading")) for c in channels])
+    extra = [c for c in list(table)[1:] if c not in channels]
+    if extra:   # warnings after every check: an error comes alone
+        warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
     n_miss = int(np.isnan(Z).sum())
     if n_miss:
         rows = int(np.isnan(Z).any(axis=1).sum())

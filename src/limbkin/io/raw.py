@@ -228,7 +228,7 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
         grid = uniform_grid(t[0], t[-1], fmt.rate) if fmt.rate else t
     max_gap = fmt.max_gap or (2.5 / fmt.rate if fmt.rate else None)
     resample = fmt.rate or grid is not t
-    cols, reports = [], {}
+    cols, reports, notes = [], {}, []
     for sensor in model.sensors:
         name = sensor.name
         mp = by_name.get(name)
@@ -241,13 +241,14 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
         V = V * np.array(mp.signs) * mp.scale
         if mp.kind == "accelerometer":
             V = rotate(V, mp.tilt)
-            mag = float(np.nanmedian(np.hypot(V[:, 0], V[:, 1])))
+            h = np.hypot(V[:, 0], V[:, 1])
+            mag = float(np.median(h[np.isfinite(h)])) if np.isfinite(h).any() else math.nan
             if mp.scale == 1.0 and 0.5 < mag < 2.0:
-                warn(f"{path}: sensor {name}: median in-plane magnitude {mag:.2f} looks like a "
-                     "reading in g, but the layout declares unit = 'm/s^2'")
+                notes.append(f"{path}: sensor {name}: median in-plane magnitude {mag:.2f} looks "
+                             "like a reading in g, but the layout declares unit = 'm/s^2'")
             elif mp.scale == G0 and 50 < mag < 200:
-                warn(f"{path}: sensor {name}: median in-plane magnitude {mag / G0:.2f} looks like "
-                     "a reading in m/s^2, but the layout declares unit = 'g'")
+                notes.append(f"{path}: sensor {name}: median in-plane magnitude {mag / G0:.2f} "
+                             "looks like a reading in m/s^2, but the layout declares unit = 'g'")
         if resample:
             V, reports[name] = to_uniform(t, V, grid, max_gap)
         else:
@@ -256,6 +257,8 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     Z = np.column_stack(cols)
     n_miss = int(np.isnan(Z).any(axis=1).sum())
     if n_miss:
-        warn(f"{path}: {n_miss} samples with missing channels: carried through and flagged "
-             "in the output (n_missing)")
+        notes.append(f"{path}: {n_miss} samples with missing channels: carried through and "
+                     "flagged in the output (n_missing)")
+    for note in notes:      # once the whole file is read: an error comes alone
+        warn(note)
     return grid, Z, reports
