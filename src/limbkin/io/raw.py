@@ -160,7 +160,9 @@ def format_from_dict(doc: dict, source: str) -> RawFormat | None:
 def format_from_toml(path) -> RawFormat | None:
     path = Path(path)
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (a layout is UTF-8 TOML)") from None
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise InputError(f"{path}: cannot read the layout ({e})") from None
     return format_from_dict(doc, str(path))

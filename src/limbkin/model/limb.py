@@ -330,9 +330,13 @@ def model_from_toml(path: str | Path) -> LimbModel:
     names file and key."""
     path = Path(path)
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise InputError(f"{path}: layout file not found") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read the layout ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (a layout is UTF-8 TOML)") from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML ({e})") from None
     return model_from_dict(doc, str(path))
@@ -360,9 +364,9 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         name = s["name"]
         if not isinstance(name, str) or not name or not name.replace("_", "").isalnum():
             raise InputError(f"{w}.name: expected a non-empty name of letters, digits and '_', got {name!r}")
-        if s["type"] not in KINDS:
+        if not isinstance(s["type"], str) or s["type"] not in KINDS:
             raise InputError(f"{w}.type: expected 'accelerometer' or 'gyroscope', got {s['type']!r}")
-        if s["segment"] not in SEGMENTS:
+        if not isinstance(s["segment"], str) or s["segment"] not in SEGMENTS:
             raise InputError(f"{w}.segment: expected 'upper' or 'forearm', got {s['segment']!r}")
         if s["type"] == "accelerometer":
             if "distance" not in s:
