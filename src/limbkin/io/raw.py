@@ -100,7 +100,7 @@ def format_from_dict(doc: dict, source: str) -> RawFormat | None:
         raise InputError(f"{source}: [recording] must be a table")
     extra = sorted(set(rec) - RECORDING_KEYS)
     if extra:
-        raise InputError(f"{source}: recording: unknown key '{extra[0]}' (allowed: {', '.join(sorted(RECORDING_KEYS))})")
+        raise InputError(f"{source}: recording: unknown key {extra[0]!r} (allowed: {', '.join(sorted(RECORDING_KEYS))})")
     layout_format = rec.get("format", "table")
     if layout_format not in ("table", "bids"):
         raise InputError(f"{source}: recording.format: expected 'table' or 'bids', got {layout_format!r}")

@@ -322,7 +322,7 @@ def _vec(v, where: str, sizes=(6,), positive=False) -> tuple[float, ...]:
 def _unknown(d: dict, allowed: set, where: str):
     extra = sorted(set(d) - allowed)
     if extra:
-        raise InputError(f"{where}: unknown key '{extra[0]}' (allowed: {', '.join(sorted(allowed))})")
+        raise InputError(f"{where}: unknown key {extra[0]!r} (allowed: {', '.join(sorted(allowed))})")
 
 
 def model_from_toml(path: str | Path) -> LimbModel:
@@ -352,7 +352,7 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         raise InputError(f"{source}: missing [[sensors]] tables")
     if not isinstance(doc["sensors"], list) or not doc["sensors"]:
         raise InputError(f"{source}: 'sensors' must be a non-empty array of tables [[sensors]]")
-    sensors = []
+    sensors, owner = [], {}     # owner: channel -> index of the sensor giving it
     for i, s in enumerate(doc["sensors"]):
         w = f"{source}: sensors[{i}]"
         if not isinstance(s, dict):
@@ -377,7 +377,13 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         else:
             dist = _num(s.get("distance", 0.0), f"{w}.distance")
         nv = _num(s["noise_var"], f"{w}.noise_var", positive=True)
-        sensors.append(Sensor(name, s["type"], s["segment"], dist, nv))
+        sensor = Sensor(name, s["type"], s["segment"], dist, nv)
+        for c in sensor.channels:
+            if c in owner:
+                raise InputError(f"{w}.name: {name!r} gives channel {c!r}, already one of "
+                                 f"sensors[{owner[c]}] (the names must give distinct channels)")
+            owner[c] = i
+        sensors.append(sensor)
     kw = {}
     if "bounds" in doc:
         b = doc["bounds"]
@@ -391,7 +397,9 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         kw["upper"] = _vec(b["upper"], f"{source}: bounds.upper")
         bad = [i for i in range(6) if kw["lower"][i] >= kw["upper"][i]]
         if bad:
-            raise InputError(f"{source}: bounds: lower[{bad[0]}] must be below upper[{bad[0]}]")
+            i = bad[0]
+            raise InputError(f"{source}: bounds.lower[{i}]: {kw['lower'][i]:g} must be below "
+                             f"bounds.upper[{i}] ({kw['upper'][i]:g})")
     if "transition" in doc:
         t = doc["transition"]
         if not isinstance(t, dict):

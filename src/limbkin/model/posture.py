@@ -104,13 +104,17 @@ def from_dict(d, where: str) -> Posture:
         raise InputError(f"{where}: expected a table with keys 'mean' and 'sd'")
     bad = set(d) - {"mean", "sd"}
     if bad:
-        raise InputError(f"{where}: unknown key '{sorted(bad)[0]}': expected 'mean' and 'sd'")
+        raise InputError(f"{where}: unknown key {sorted(bad)[0]!r}: expected 'mean' and 'sd'")
     for k in ("mean", "sd"):
         if k not in d:
             raise InputError(f"{where}: missing key '{k}' (two values: phi1, phi2, rad)")
         v = d[k]
         if not isinstance(v, list) or len(v) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
             raise InputError(f"{where}.{k}: expected two numbers [phi1, phi2], got {v!r}")
+        if not all(math.isfinite(x) for x in v):
+            raise InputError(f"{where}.{k}: expected two finite numbers [phi1, phi2], got {v!r}")
+    if not all(x > 0 for x in d["sd"]):
+        raise InputError(f"{where}.sd: expected two positive values (rad), got {d['sd']!r}")
     try:
         return Posture(tuple(d["mean"]), tuple(d["sd"]))
     except InputError as e:
