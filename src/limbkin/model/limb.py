@@ -305,11 +305,17 @@ _SENSOR_KEYS = {"name", "type", "segment", "distance", "noise_var",
                 "columns", "signs", "unit", "tilt"}
 
 
-def _num(v, where: str, positive=False) -> float:
+MAX_LENGTH = 10.0    # m: segment lengths and sensor distances (a limb's; beyond: not in m)
+MAX_GRAVITY = 100.0  # m/s^2
+
+
+def _num(v, where: str, positive=False, at_most=None, unit="") -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise InputError(f"{where}: expected a number, got {type(v).__name__} {v!r}")
     if not math.isfinite(v) or (positive and v <= 0):
         raise InputError(f"{where}: expected a {'positive ' if positive else ''}finite number, got {v!r}")
+    if at_most is not None and v > at_most:
+        raise InputError(f"{where}: expected at most {at_most:g} {unit}, got {v!r} (is it in {unit}?)")
     return float(v)
 
 
@@ -346,8 +352,9 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
     _unknown(doc, _TOP_KEYS, source)
     if "upper_length" not in doc:
         raise InputError(f"{source}: missing key 'upper_length' (L, m)")
-    L = _num(doc["upper_length"], f"{source}: upper_length", positive=True)
-    g = _num(doc.get("gravity", kin.GRAVITY), f"{source}: gravity", positive=True)
+    L = _num(doc["upper_length"], f"{source}: upper_length", positive=True, at_most=MAX_LENGTH, unit="m")
+    g = _num(doc.get("gravity", kin.GRAVITY), f"{source}: gravity", positive=True,
+             at_most=MAX_GRAVITY, unit="m/s^2")
     if "sensors" not in doc:
         raise InputError(f"{source}: missing [[sensors]] tables")
     if not isinstance(doc["sensors"], list) or not doc["sensors"]:
@@ -371,11 +378,11 @@ def model_from_dict(doc: dict, source: str = "layout") -> LimbModel:
         if s["type"] == "accelerometer":
             if "distance" not in s:
                 raise InputError(f"{w}: missing key 'distance' (m from the segment's proximal joint)")
-            dist = _num(s["distance"], f"{w}.distance")
+            dist = _num(s["distance"], f"{w}.distance", at_most=MAX_LENGTH, unit="m")
             if dist < 0:
                 raise InputError(f"{w}.distance: expected a distance >= 0 m, got {dist}")
         else:
-            dist = _num(s.get("distance", 0.0), f"{w}.distance")
+            dist = _num(s.get("distance", 0.0), f"{w}.distance", at_most=MAX_LENGTH, unit="m")
         nv = _num(s["noise_var"], f"{w}.noise_var", positive=True)
         sensor = Sensor(name, s["type"], s["segment"], dist, nv)
         for c in sensor.channels:
