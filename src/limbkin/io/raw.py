@@ -58,6 +58,7 @@ UNITS = {"accelerometer": {"m/s^2": 1.0, "g": G0}, "gyroscope": {"rad/s": 1.0, "
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 RECORDING_KEYS = {"format", "delimiter", "header_rows", "time_column", "time_unit", "rate", "max_gap"}
 SENSOR_MAPPING_KEYS = {"columns", "signs", "unit", "tilt"}
+MAX_GRID = 10**8    # points of a resampling grid: beyond it recording.rate is a mistake
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,10 @@ def _col(v, where):
 def format_from_dict(doc: dict, source: str) -> RawFormat | None:
     """The raw-file mapping of a layout document, or None if it declares none."""
     rec = doc.get("recording")
-    mapped = [s for s in doc.get("sensors", []) if isinstance(s, dict) and "columns" in s]
+    layout_sensors = doc.get("sensors", [])
+    if not isinstance(layout_sensors, list):
+        raise InputError(f"{source}: 'sensors' must be an array of tables [[sensors]]")
+    mapped = [s for s in layout_sensors if isinstance(s, dict) and "columns" in s]
     if rec is None:
         if mapped:
             raise InputError(f"{source}: sensors declare 'columns' but there is no [recording] table")
@@ -110,27 +114,36 @@ def format_from_dict(doc: dict, source: str) -> RawFormat | None:
             raise InputError(f"{source}: recording.{clash[0]}: not used with format = 'bids' (tab-"
                              "separated, one header line, time from the sampling frequency)")
     delim = rec.get("delimiter", "\t" if layout_format == "bids" else ",")
-    if not isinstance(delim, str) or len(delim) != 1:
-        raise InputError(f"{source}: recording.delimiter: expected one character, got {delim!r}")
+    if not isinstance(delim, str) or len(delim) != 1 or delim in '"\r\n':
+        raise InputError(f"{source}: recording.delimiter: expected one character (not a quote or a "
+                         f"line break), got {delim!r}")
     hdr = rec.get("header_rows", 1)
     if isinstance(hdr, bool) or not isinstance(hdr, int) or hdr < 0:
         raise InputError(f"{source}: recording.header_rows: expected a whole number >= 0, got {hdr!r}")
     tcol = _col(rec.get("time_column", 1), f"{source}: recording.time_column")
     tu = rec.get("time_unit", "s")
-    if tu not in TIME_UNITS:
+    if not isinstance(tu, str) or tu not in TIME_UNITS:
         raise InputError(f"{source}: recording.time_unit: expected one of {', '.join(TIME_UNITS)}, got {tu!r}")
     rate = rec.get("rate")
-    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float)) or rate <= 0):
+    if rate is not None and (isinstance(rate, bool) or not isinstance(rate, (int, float))
+                             or not 0 < rate < math.inf):
         raise InputError(f"{source}: recording.rate: expected a positive number (Hz), got {rate!r}")
     gap = rec.get("max_gap")
-    if gap is not None and (isinstance(gap, bool) or not isinstance(gap, (int, float)) or gap <= 0):
+    if gap is not None and (isinstance(gap, bool) or not isinstance(gap, (int, float))
+                            or not 0 < gap < math.inf):
         raise InputError(f"{source}: recording.max_gap: expected a positive number (s), got {gap!r}")
     sensors = []
-    for i, s in enumerate(doc.get("sensors", [])):
+    for i, s in enumerate(layout_sensors):
         w = f"{source}: sensors[{i}]"
+        if not isinstance(s, dict):
+            raise InputError(f"{w}: expected a table")
+        if not isinstance(s.get("name"), str):
+            raise InputError(f"{w}.name: expected the sensor's name, got {s.get('name')!r}")
+        kind = s.get("type")
+        if not isinstance(kind, str) or kind not in UNITS:
+            raise InputError(f"{w}.type: expected 'accelerometer' or 'gyroscope', got {kind!r}")
         if "columns" not in s:
             raise InputError(f"{w}: missing key 'columns' (the [recording] table asks every sensor for its columns)")
-        kind = s.get("type")
         n = 2 if kind == "accelerometer" else 1
         cols = s["columns"]
         if not isinstance(cols, list) or len(cols) != n:
@@ -138,12 +151,13 @@ def format_from_dict(doc: dict, source: str) -> RawFormat | None:
                              f"({'in-plane x and y' if n == 2 else 'the in-plane rotation axis'}), got {cols!r}")
         cols = tuple(_col(c, f"{w}.columns") for c in cols)
         signs = s.get("signs", [1] * n)
-        if not isinstance(signs, list) or len(signs) != n or any(v not in (1, -1) for v in signs):
+        if (not isinstance(signs, list) or len(signs) != n
+                or any(isinstance(v, bool) or v not in (1, -1) for v in signs)):
             raise InputError(f"{w}.signs: expected {n} values, each 1 or -1, got {signs!r}")
         if "unit" not in s:
             raise InputError(f"{w}: missing key 'unit' ({' or '.join(UNITS.get(kind, {}))})")
         unit = s["unit"]
-        if unit not in UNITS.get(kind, {}):
+        if not isinstance(unit, str) or unit not in UNITS.get(kind, {}):
             raise InputError(f"{w}.unit: expected {' or '.join(UNITS.get(kind, {}))} for a {kind}, got {unit!r}")
         tilt = s.get("tilt", 0.0)
         if isinstance(tilt, bool) or not isinstance(tilt, (int, float)) or not math.isfinite(tilt):
@@ -215,6 +229,9 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
     if fmt.bids:
         from ..reference.readers import bids_time
 
+        if not path.name.endswith("_motion.tsv"):
+            raise InputError(f"{path}: recording.format = 'bids' reads a BIDS *_motion.tsv file "
+                             "(its time base is in the *_motion.json beside it)")
         t, ti = bids_time(path, len(data)), 0
     else:
         ti = _resolve(fmt.time_column, header, width, path, "recording.time_column")
@@ -227,6 +244,9 @@ def read_raw(path, fmt: RawFormat, model, warn=None, grid=None):
         if not (fmt.rate or fmt.max_gap):
             raise InputError("read_raw: an explicit grid needs recording.rate or recording.max_gap")
     else:
+        if fmt.rate and (t[-1] - t[0]) * fmt.rate > MAX_GRID:
+            raise InputError(f"{path}: recording.rate = {fmt.rate:g} Hz puts more than {MAX_GRID:.0e} "
+                             f"grid points on the {t[-1] - t[0]:g} s of the recording")
         grid = uniform_grid(t[0], t[-1], fmt.rate) if fmt.rate else t
     max_gap = fmt.max_gap or (2.5 / fmt.rate if fmt.rate else None)
     resample = fmt.rate or grid is not t
