@@ -150,6 +150,21 @@ def test_a_replayed_recording_is_answered_as_limbkin_estimate(tmp_path, broker):
     np.testing.assert_array_equal(d[["phi1", "omega1", "alpha1", "phi2", "omega2", "alpha2"]].to_numpy(),
                                   want.mean)
     np.testing.assert_array_equal(d["flags"].to_numpy(), want.health.flags)
+    # read back from the command line: Parquet answers, and the raw samples as a recording
+    import pandas as pd
+
+    from limbkin.cli.main import main
+
+    store = str(tmp_path / "store")
+    assert main(["store", "export", store, "--home", "home1", "--wearer", "w1", "-o",
+                 str(tmp_path / "est.parquet")]) == 0
+    np.testing.assert_array_equal(pd.read_parquet(tmp_path / "est.parquet")["phi2"], want.mean[:, 3])
+    assert main(["store", "export", store, "--home", "home1", "--wearer", "w1", "--raw", "-o",
+                 str(tmp_path / "raw.csv")]) == 0
+    again = limbkin.estimate(limbkin.read_recording(tmp_path / "raw.csv", "I2A"), "online", method="c-ekf")
+    np.testing.assert_array_equal(again.mean, want.mean)
+    assert main(["store", "export", store, "--home", "home9", "--wearer", "w1", "-o",
+                 str(tmp_path / "x.csv")]) == 2
 
 
 def test_duplicates_reordering_gaps_and_malformed_messages(tmp_path, broker):

@@ -68,5 +68,6 @@ def cmd_store(a):
     if out.suffix == ".parquet":
         df.to_parquet(out, index=False)
     else:
-        df.to_csv(out, index=False, float_format="%.9g")
+        # raw samples to the last bit, so that every answer can be recomputed from them
+        df.to_csv(out, index=False, float_format="%.17g" if a.raw else "%.9g")
     print(f"wrote {out} ({len(df)} {'samples' if a.raw else 'answers'} of {a.home}/{a.wearer})")
