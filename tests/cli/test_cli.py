@@ -10,6 +10,15 @@ import pytest
 from limbkin.cli.main import main
 
 
+def product(method, model, time, Z, **kw):
+    """The answers of the product path (limbkin.estimate: health checks included), which is
+    what `limbkin estimate` writes, for ``method`` on ``model``."""
+    import limbkin
+
+    return limbkin.estimate(limbkin.Recording(time, Z, model), "offline", method=method,
+                            transition="layout", **kw)
+
+
 def run(*args):
     return subprocess.run([sys.executable, "-m", "limbkin", *map(str, args)], capture_output=True, text=True)
 
@@ -179,7 +188,7 @@ def test_refit_filter_from_the_command_line_takes_every(tmp_path):
     time, Z = read_recording(rec, LimbModel.preset("I2A").channels)
     human = with_regimes(LimbModel.preset("I2A"), HUMAN)
     assert got.shape == (len(time), 6)
-    np.testing.assert_allclose(got, estimate("refit-filter", human, time, Z, every_s=1.0).mean,
+    np.testing.assert_allclose(got, product("refit-filter", human, time, Z, every_s=1.0).mean,
                                atol=1e-5)
     assert np.max(np.abs(got - estimate("refit-filter", human, time, Z).mean)) > 1e-3
     p = run("estimate", rec, "--method", "refit-filter", "--every", "0", "-o", est)
@@ -294,20 +303,20 @@ def test_the_velocity_reverting_transition_from_the_command_line(tmp_path):
     got = read_states(est)[1]
     time, Z = read_recording(rec, LimbModel.preset("I2A").channels)
     sensors = LimbModel.preset("I2A")
-    np.testing.assert_allclose(got, estimate("refit-filter", with_regimes(sensors, HUMAN_REVERTING),
-                                             time, Z).mean, atol=1e-5)
+    np.testing.assert_allclose(got, product("refit-filter", with_regimes(sensors, HUMAN_REVERTING),
+                                            time, Z).mean, atol=1e-5)
     assert np.max(np.abs(got - estimate("refit-filter", with_regimes(sensors, HUMAN), time, Z).mean)) > 1e-3
     # refit-rbpf by name, with its particle count and seed, and the RBPF's regime columns
     assert main(["estimate", str(rec), "--method", "refit-rbpf", "--transition", "human-reverting",
                  "--particles", "32", "--seed", "5", "-o", str(est)]) == 0
-    np.testing.assert_allclose(read_states(est)[1], estimate(
+    np.testing.assert_allclose(read_states(est)[1], product(
         "refit-rbpf", with_regimes(sensors, HUMAN_REVERTING), time, Z, n_particles=32, seed=5).mean, atol=1e-5)
     assert "p_regime0_upper" in est.read_text().splitlines()[0]
     # refit-pool likewise (its answers differ from refit-rbpf's: the pool with refit-filter's)
     rb = read_states(est)[1]
     assert main(["estimate", str(rec), "--method", "refit-pool", "--transition", "human-reverting",
                  "--particles", "32", "--seed", "5", "-o", str(est)]) == 0
-    np.testing.assert_allclose(read_states(est)[1], estimate(
+    np.testing.assert_allclose(read_states(est)[1], product(
         "refit-pool", with_regimes(sensors, HUMAN_REVERTING), time, Z, n_particles=32, seed=5).mean, atol=1e-5)
     assert np.max(np.abs(read_states(est)[1] - rb)) > 1e-4
     p = run("estimate", rec, "--method", "c-erpf", "--transition", "human-reverting", "--particles", "64",

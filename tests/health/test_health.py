@@ -221,8 +221,9 @@ def test_the_command_line_flags_a_time_jump_and_an_impossible_reading(tmp_path):
     assert len(est) == len(t)
     assert est["restart"].tolist().index(1) == 300 and est["restart"].sum() == 1
     assert est.loc[100, "rejected"] == 1 and est.loc[100, "n_missing"] == 1
-    assert (est["flags"].to_numpy() & FLAG_BITS["rejected"]).sum() == 1
-    assert np.isfinite(est[["nis"]].to_numpy()[1:]).all()
+    assert np.count_nonzero(est["flags"].to_numpy() & FLAG_BITS["rejected"]) == 1
+    # the NIS needs a previous answer: none at the start and at the restart
+    assert np.flatnonzero(~np.isfinite(est["nis"].to_numpy())).tolist() == [0, 300]
 
 
 # ---- the streamed product path ----------------------------------------------------------

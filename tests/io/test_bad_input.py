@@ -305,6 +305,8 @@ def test_a_bad_cell_is_named_by_its_file_line_and_column(work, row, col, token, 
     lines, head = core_table()
     if col == 0 and token in ("1e7", "-3e9"):      # a valid time: not a bad cell
         token = "abc"
+    if col > 0 and token in ("1e308", "-1e308", "1e7", "-3e9"):
+        token = "abc"     # a finite reading: carried, and rejected by the health screening
     lines[head + row][col] = token
     target = lines[head + row]
     for b in blanks:

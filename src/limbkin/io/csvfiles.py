@@ -13,9 +13,18 @@ Truth CSV
 
 Estimate CSV
     The truth columns, then ``phi1_sd ... alpha2_sd`` (standard deviations), then
-    ``n_missing`` (observation channels missing at that sample); particle filters add
-    ``ess`` (effective sample size) and ``resampled`` (0/1), and ``collapsed`` (0/1, every
-    weight vanished).
+    ``n_missing`` (observation channels not used at that sample: missing, saturated or
+    rejected); particle filters add ``ess`` (effective sample size) and ``resampled``
+    (0/1), and ``collapsed`` (0/1, every weight vanished).  The health columns
+    (:mod:`limbkin.health`): ``nis`` (window normalised innovation squared per channel,
+    about 1 or less when the bands are honest), ``flags`` (the bits of
+    ``limbkin.health.FLAG_BITS``), ``restart`` (0/1, first sample after a time gap:
+    estimated afresh from the prior), ``saturated`` and ``rejected`` (channels clipped at
+    the sensor's range, or impossible / stuck, not used), ``diverged`` (0/1, the window NIS
+    beyond its chi-square 99.9 % quantile), ``floored`` (0/1, a sigma lifted to the floor),
+    ``jump`` (0/1, the method's angle moved further than the bounds allow in one step: the
+    report moves at the limit, the rest added to the variance)
+    and, for particle methods, ``degenerate`` (0/1, ESS below 5 particles).
 
 Every problem is an :class:`~limbkin.errors.InputError` naming the file, row (1-based line
 number in the file, header = line 1) and column.
@@ -36,8 +45,9 @@ from ..model.kinematics import STATE_NAMES
 SD_NAMES = tuple(f"{c}_sd" for c in STATE_NAMES)
 
 
-#: the largest magnitude of a reading (m/s^2, rad/s; 10^4 g): beyond it no sensor reads, and
-#: the filters' arithmetic would overflow
+#: the largest magnitude of a raw export's reading (m/s^2, rad/s; 10^4 g): beyond it no sensor
+#: reads, and the mapping's rotation and resampling would overflow (a recording CSV's
+#: readings are carried instead, and the health screening rejects them)
 READING_LIMIT = 1e5
 #: the largest magnitude of a time stamp (s; about 317 years): beyond it the time is not in
 #: seconds, and the steps' arithmetic would overflow
@@ -182,8 +192,9 @@ def read_recording(path, channels, warn=None):
         raise InputError(f"{path}: column '{missing[0]}' missing: the layout expects "
                          f"{', '.join(channels)} (accelerometers NAME_x, NAME_y in m/s^2, "
                          "gyroscopes NAME in rad/s)")
-    Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True,
-                                  limit=(READING_LIMIT, "a reading")) for c in channels])
+    # a finite reading beyond any sensor's range is carried: the health screening flags it
+    # 'rejected' and no estimator uses it (limbkin.health.screening)
+    Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True) for c in channels])
     extra = [c for c in list(table)[1:] if c not in channels]
     if extra:   # warnings after every check: an error comes alone
         warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
@@ -246,6 +257,14 @@ def estimate_frame(result) -> pd.DataFrame:
         df["ess"] = result.ess
         df["resampled"] = result.resampled.astype(int)
         df["collapsed"] = result.collapsed.astype(int)
+    h = result.health
+    if h is not None:                     # limbkin.health: window NIS and the flags
+        df["nis"] = h.nis
+        df["flags"] = h.flags
+        for name in ("restart", "saturated", "rejected", "diverged", "floored", "jump"):
+            df[name] = np.asarray(getattr(h, name)).astype(int)
+        if result.is_particle:
+            df["degenerate"] = h.degenerate.astype(int)
     if result.minor_mode is not None:     # RBPF: mass of a second upper-arm-angle mode
         df["minor_mode"] = result.minor_mode
     if result.regime_probs is not None:   # jump-Markov models: P(regime k) per link
