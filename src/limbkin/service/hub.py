@@ -186,11 +186,19 @@ class Hub:
         w.answered = int(answers[-1][0])
         self.client.publish(topic(w.cfg.home, w.cfg.wearer, "estimates"), json.dumps(out), qos=1)
 
+    #: messages queued in the service beyond which a wearer's status says it is behind
+    BEHIND = 100
+
     def _status(self, w, state):
+        backlog = self.queue.qsize()
+        behind = backlog > self.BEHIND
+        if behind != getattr(self, "_behind", False):
+            self._behind = behind
+            self.log(f"{'falling behind' if behind else 'caught up'}: {backlog} messages queued")
         body = {"state": state, "method": w.pipe.method, "mode": w.cfg.mode,
                 "last_seq_answered": w.answered, "next_seq": w.pipe.next_seq,
                 "waiting": len(w.pipe.buffer), "duplicates": w.duplicates,
-                "flags": w.flag_counts, "errors": w.errors, "backlog": self.queue.qsize()}
+                "flags": w.flag_counts, "errors": w.errors, "backlog": backlog, "behind": behind}
         self.client.publish(topic(w.cfg.home, w.cfg.wearer, "status"), json.dumps(body), qos=1, retain=True)
 
     # ---- lifecycle -------------------------------------------------------------------
