@@ -65,11 +65,13 @@ def start_service(cfg):
 class Device:
     """A paho client publishing sample messages as home1's device."""
 
-    def __init__(self, port):
+    def __init__(self, port, ca=None):
         import paho.mqtt.client as mqtt
 
         self.c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="dev-home1-w1")
         self.c.username_pw_set("home1", "h1pw")
+        if ca is not None:
+            self.c.tls_set(ca_certs=str(ca))
         self.c.connect("127.0.0.1", port)
         self.c.loop_start()
         self.status = {}
@@ -258,3 +260,43 @@ def test_bad_configurations_stop_before_anything_starts(tmp_path):
         assert proc.returncode == 2, (text, proc.stderr)
         assert proc.stderr.startswith("limbkin: error: ") and expected in proc.stderr, proc.stderr
         assert proc.stderr.count("\n") == 1 and not (tmp_path / "s").exists()
+
+
+def test_the_service_and_replay_over_tls(tmp_path):
+    """hub.toml tls = true with the CA of deploy/make-tls.sh; limbkin replay over mqtts://."""
+    from pathlib import Path
+
+    tls = tmp_path / "tls"
+    subprocess.run(["bash", str(Path(__file__).resolve().parents[2] / "deploy" / "make-tls.sh"),
+                    str(tls), "127.0.0.1"], check=True, capture_output=True)
+    b = Broker(tmp_path / "broker", users=USERS,
+               tls={"cafile": str(tls / "ca.crt"), "certfile": str(tls / "server.crt"),
+                    "keyfile": str(tls / "server.key")})
+    b.folder.mkdir()
+    b.start()
+    cfg = hub_toml(tmp_path, b.port)
+    cfg.write_text(cfg.read_text().replace('client_id = "hub-test"\n',
+                                           f'client_id = "hub-test"\ntls = true\nca_file = "{tls / "ca.crt"}"\n'))
+    r = _recording(3.0)
+    rec = tmp_path / "rec.csv"
+    from limbkin.io import write_recording
+
+    write_recording(rec, r.time, r.Z, I2A.channels)
+    svc = start_service(cfg)
+    try:
+        watch = Device(b.port, ca=tls / "ca.crt").wait_online()   # the service has subscribed
+        p = subprocess.run([sys.executable, "-m", "limbkin", "replay", str(rec), "--home", "home1",
+                            "--wearer", "w1", "--broker", f"mqtts://home1:h1pw@127.0.0.1:{b.port}",
+                            "--ca-file", str(tls / "ca.crt"), "--speed", "max"],
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 0, p.stderr
+        wait_for(lambda: n_stored(tmp_path) == len(r.time), what="answers over TLS")
+        bad = subprocess.run([sys.executable, "-m", "limbkin", "replay", str(rec), "--home", "home1",
+                              "--wearer", "w1", "--broker", f"mqtt://home1:h1pw@127.0.0.1:{b.port}"],
+                             capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and bad.stderr.startswith("limbkin: error: --broker")
+        watch.close()
+    finally:
+        rc, err = stop(svc)
+        b.stop()
+    assert rc == 0, err
