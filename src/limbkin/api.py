@@ -137,7 +137,7 @@ def read_recording(path, layout="I2A", report=None) -> Recording:
 def _is_core_recording(path, channels) -> bool:
     """True if the file's header is the core recording format (time, then the channels)."""
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig", errors="replace") as fh:
             head = [c.strip() for c in fh.readline().split(",")]
     except OSError:
         return False

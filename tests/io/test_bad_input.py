@@ -745,9 +745,6 @@ def test_an_empty_or_garbled_raw_file_is_refused_in_one_line(work, content):
     assert_one_error_line(rc, err, rec)
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError,
-                   reason="api._is_core_recording reads a raw file's first line with the locale's "
-                          "codec before any reader sees the file: UnicodeDecodeError escapes")
 def test_a_binary_raw_file_is_refused_in_one_line(work):
     rec, out = fresh(work, "raw", ".csv"), fresh(work, "est", ".csv")
     rec.write_bytes(b"\xff\xfe\x00\x00garbage")
