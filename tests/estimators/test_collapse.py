@@ -68,19 +68,19 @@ def test_project_sends_angles_to_the_nearest_bound_along_the_circle():
     X = np.tile(inside, (len(cases), 1))
     for row, (k, v, _) in enumerate(cases):
         X[row, k] = v
-    P = m.project(X)
+    P = m.project_circular(X)
     for row, (k, v, want) in enumerate(cases):
         assert P[row, k] == want, (k, v)
         rest = np.arange(6) != k
         np.testing.assert_array_equal(P[row, rest], inside[rest])
-    np.testing.assert_array_equal(m.project(inside), inside)   # (6,) states, unchanged in C
-    assert m.project(np.array([0.0, 0, 0, -3.1, 0, 0]))[3] == math.pi
+    np.testing.assert_array_equal(m.project_circular(inside), inside)   # (6,) states, unchanged in C
+    assert m.project_circular(np.array([0.0, 0, 0, -3.1, 0, 0]))[3] == math.pi
 
 
 def test_project_clips_plainly_where_the_angle_bounds_span_a_turn():
     m = replace(LimbModel.preset("I2A"), lower=(-4.0, -10, -40, -math.pi, -10, -100),
                 upper=(3.0, 10, 70, math.pi, 10, 100))
-    P = m.project(np.array([[3.1, 0, 0, math.pi, 0, 0], [-4.5, 0, 0, -math.pi, 0, 0]]))
+    P = m.project_circular(np.array([[3.1, 0, 0, math.pi, 0, 0], [-4.5, 0, 0, -math.pi, 0, 0]]))
     assert P[0, 0] == 3.0 and P[1, 0] == -4.0
     assert P[0, 3] == math.pi and P[1, 3] == -math.pi
 

@@ -115,7 +115,7 @@ def initial_particles(model: LimbModel, z0, n: int, rng: np.random.Generator,
     X, logw = ref.propagate_ekf(kmodel, X, logw, np.where(mask, z0, 0.0), rinv, lognorm, 0.0,
                                 constrained, eps)
     if not np.isfinite(logw).any():  # nothing consistent: keep the draws, projected, uniform
-        X = model.project(X) if constrained else X
+        X = model.project_circular(X) if constrained else X
         logw = np.zeros(n)
     m = np.max(logw)
     lse = m + np.log(np.sum(np.exp(logw - m)))

@@ -271,7 +271,7 @@ class ParticleFilter(OnlineFilter):
             lse, ess = self._gen.normalise_moments(lw, Xn.T, *moments)
             self._Xbuf, self._lwbuf = self.X, self.logw  # recycle the old cloud's memory
         if lse == -np.inf:  # every weight vanished
-            Xn = np.asfortranarray(m.project(Xn) if self.constrained else Xn)
+            Xn = np.asfortranarray(m.project_circular(Xn) if self.constrained else Xn)
             lw = np.full(self.N, -math.log(self.N))
             ess, moments = float(self.N), None
         self.X, self.logw = Xn, lw
@@ -291,7 +291,7 @@ class ParticleFilter(OnlineFilter):
         resampled = resampled != 0.0
         m = self.model
         if lse == -np.inf:  # every weight vanished: the general path's handling
-            Xn = np.asfortranarray(m.project(b["Xn"]) if self.constrained else b["Xn"].copy())
+            Xn = np.asfortranarray(m.project_circular(b["Xn"]) if self.constrained else b["Xn"].copy())
             self.X, self.logw = Xn, np.full(self.N, -math.log(self.N))
             return self._finish(time, z, float(self.N), lse, True, None)
         new = "Xr" if resampled else "Xn"

@@ -50,7 +50,7 @@ def propagate_ekf(model: LimbModel, X, logw, z, rinv, lognorm, dt, constrained, 
     dmu = np.linalg.solve(Lam, b[..., None])[..., 0]
     mu = xp + dmu                                  # eq. (19)
     if constrained:   # angles to the bound nearest along the circle, rates clipped
-        mu = model.project(mu)
+        mu = model.project_circular(mu)
     CT = np.swapaxes(C, 1, 2)
     x = mu + np.linalg.solve(CT, eps[..., None])[..., 0]   # x ~ N(mu, Lambda^-1)
     x = kin.wrap_state(x)

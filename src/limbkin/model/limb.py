@@ -232,7 +232,14 @@ class LimbModel:
         return np.all((x >= self.lower_bound) & (x <= self.upper_bound), axis=-1)
 
     def project(self, x) -> np.ndarray:
-        """Projection into the box C (§III-C5 / §IV-B), component by component.
+        """Projection into the box C (component-wise clipping, §III-C5 / §IV-B): the
+        Kalman-type methods' (C-EKF, the RBPF's Kalman means, the smoothers' bridging
+        filters).  The particle filters use :meth:`project_circular`."""
+        return np.clip(x, self.lower_bound, self.upper_bound)
+
+    def project_circular(self, x) -> np.ndarray:
+        """Projection into the box C (§III-C5 / §IV-B) along the circle, component by component:
+        the particle filters' (C-ERPF, bootstrap).
 
         Rates and accelerations are clipped to [b_k, c_k].  An angle a lives on the circle,
         so one outside [b, c] goes to the bound *nearest along the circle*: below b it goes
