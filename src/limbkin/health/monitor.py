@@ -119,7 +119,7 @@ def step_limits(model: LimbModel) -> np.ndarray:
 
 
 @njit(cache=True)
-def _limit_jumps(time, mean, cov, restart, lim, jumped):
+def limit_jumps_inplace(time, mean, cov, restart, lim, jumped):
     """In place: each angle moves at most omega_max dt + alpha_max dt^2 / 2 per step from
     the previous reported one (module doc)."""
     two_pi = 2.0 * np.pi
@@ -147,7 +147,7 @@ def limit_jumps(model: LimbModel, time, mean, cov, restart):
     mean = np.array(mean, float)
     cov = np.array(cov, float)
     jumped = np.zeros(len(time), np.bool_)
-    _limit_jumps(np.asarray(time, float), mean, cov, np.asarray(restart, np.bool_),
+    limit_jumps_inplace(np.asarray(time, float), mean, cov, np.asarray(restart, np.bool_),
                  step_limits(model), jumped)
     return mean, cov, jumped
 

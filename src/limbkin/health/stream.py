@@ -19,7 +19,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..estimators.results import Estimate
-from .monitor import FLAG_BITS, HealthSettings, _limit_jumps, floor_cov, step_limits, step_nis
+from .monitor import FLAG_BITS, HealthSettings, floor_cov, limit_jumps_inplace, step_limits, step_nis
 from .screening import ScreenSettings, StreamScreen
 
 #: seed offset between the segments of a recording cut at gaps
@@ -113,7 +113,7 @@ class GuardedStream:
             pt, pm, pc = self._prev
             m2, c2 = np.vstack([pm[None], mean]), np.concatenate([pc[None], cov])
             j2 = np.zeros(2, np.bool_)
-            _limit_jumps(np.array([pt, t]), m2, c2, np.zeros(2, np.bool_), self._lim, j2)
+            limit_jumps_inplace(np.array([pt, t]), m2, c2, np.zeros(2, np.bool_), self._lim, j2)
             mean, cov, jumped = m2[1:], c2[1:], j2[1:]
         cov, floored = floor_cov(cov, s.floor_var)
         if restart:
