@@ -11,10 +11,10 @@ own and say why: ``python tests/estimators/test_golden.py CASE [CASE ...]``
 (:func:`regenerate`) re-records the named cases and keeps every other array and
 ``__commit__``.
 
-Regenerated since: from the code of commit 4b3ce53, the cases bootstrap+human and
+Regenerated since: from the code of commit 9e14c90, the cases bootstrap+human and
 bootstrap+layout (a particle filter's angle outside C goes to the bound nearest along the
-circle, commit d7f1ff0) and erpf+human, erpf+layout (a degenerate step's regularisation
-kernel comes from the last healthy covariance, commit 4b3ce53).  Every other case is as
+circle, commit 886592f) and erpf+human, erpf+layout (a degenerate step's regularisation
+kernel comes from the last healthy covariance, commit 9e14c90).  Every other case is as
 recorded at ``__commit__`` (c-ekf+human, c-ekf+human-reverting and rbpf+raw again: the
 Kalman-type methods keep plain clipping).
 """
