@@ -69,6 +69,13 @@ def _base(seconds):
     return np.arange(int(round(seconds * RATE))) / RATE
 
 
+def _reaching(model, rng, seconds=CASE_S):
+    """Time base, true states and readings of free reaching (:func:`_reach`) for ``seconds``."""
+    t = _base(seconds)
+    X = _states(t, *_reach(t, rng))
+    return t, X, _readings(model, X, rng)
+
+
 def _reach(t, rng, lo1=0.0, hi1=2.2, lo2=0.1, hi2=2.0, move_s=1.2, hold_s=(0.5, 2.0)):
     """Minimum-jerk moves between random postures with random holds."""
     p1, p2 = np.empty_like(t), np.empty_like(t)
@@ -138,10 +145,7 @@ def _saturation(model, rng):
 
 @stress_case("impossible", "physically impossible readings (1e308, -1e12, 5e3 m/s^2) at random samples")
 def _impossible(model, rng):
-    t = _base(CASE_S)
-    p1, p2 = _reach(t, rng)
-    X = _states(t, p1, p2)
-    Z = _readings(model, X, rng)
+    t, X, Z = _reaching(model, rng)
     rows = rng.choice(len(t), 12, replace=False)
     cols = rng.integers(0, model.n_obs, 12)
     Z[rows, cols] = rng.choice([1e308, -1e12, 5e3], 12)
@@ -152,10 +156,7 @@ def _impossible(model, rng):
 
 @stress_case("stuck", "one channel frozen at its last value for 6 s while the arm moves")
 def _stuck(model, rng):
-    t = _base(CASE_S)
-    p1, p2 = _reach(t, rng)
-    X = _states(t, p1, p2)
-    Z = _readings(model, X, rng)
+    t, X, Z = _reaching(model, rng)
     a, b = 200, 500
     Z[a:b, 0] = Z[a, 0]
     must = np.zeros(len(t), bool)
@@ -165,10 +166,7 @@ def _stuck(model, rng):
 
 @stress_case("dropout", "the first sensor drops out for a minute, then returns")
 def _dropout(model, rng):
-    t = _base(70.0)
-    p1, p2 = _reach(t, rng)
-    X = _states(t, p1, p2)
-    Z = _readings(model, X, rng)
+    t, X, Z = _reaching(model, rng, 70.0)
     a, b = 250, 250 + int(60 * RATE)
     Z[a:b, model.sensor_slices[0]] = np.nan
     must = np.zeros(len(t), bool)
@@ -178,22 +176,18 @@ def _dropout(model, rng):
 
 @stress_case("clock-fast", "the device's sample clock runs 1 % fast: time stamps 1 % longer than the truth's")
 def _clock(model, rng):
-    t = _base(CASE_S)
-    p1, p2 = _reach(t, rng)
-    X = _states(t, p1, p2)
-    return t * 1.01, _readings(model, X, rng), X, {}, {}
+    t, X, Z = _reaching(model, rng)
+    return t * 1.01, Z, X, {}, {}
 
 
 @stress_case("time-gap", "the time stamps jump by 1000 s after 6 s (the device slept)")
 def _gap(model, rng):
-    t = _base(CASE_S)
-    p1, p2 = _reach(t, rng)
-    X = _states(t, p1, p2)
+    t, X, Z = _reaching(model, rng)
     tt = t.copy()
     tt[300:] += 1000.0
     must = np.zeros(len(t), bool)
     must[300] = True
-    return tt, _readings(model, X, rng), X, {}, {"restart": must}
+    return tt, Z, X, {}, {"restart": must}
 
 
 @stress_case("unusual-start", "the recording starts with the arm overhead and the elbow folded")
