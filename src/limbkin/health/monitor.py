@@ -38,6 +38,7 @@ The window restarts with each segment (after a gap, :mod:`limbkin.health.screeni
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -214,6 +215,13 @@ def window_sums(x, w: int):
     return np.lib.stride_tricks.sliding_window_view(padded, w).sum(axis=1)
 
 
+@lru_cache(maxsize=4096)
+def chi2_limit(quantile: float, dof: float) -> float:
+    """The chi-square ``quantile`` with ``dof`` degrees of freedom (a window's channel count:
+    few distinct values, so each is computed once for the batch and the stream alike)."""
+    return float(chi2.ppf(quantile, dof))
+
+
 def assess(model: LimbModel, time, Z, result, restart, saturated, rejected,
            settings: HealthSettings | None = None):
     """Limit the answers' jumps, floor their covariances and compute their :class:`Health`
@@ -240,7 +248,8 @@ def assess(model: LimbModel, time, Z, result, restart, saturated, rejected,
         dof[a:b] = window_sums(m.astype(float), s.nis_window)
     with np.errstate(invalid="ignore", divide="ignore"):
         nis = np.where(dof > 0, nis_sum / np.maximum(dof, 1), np.nan)
-        limit = np.where(dof > 0, chi2.ppf(s.quantile, np.maximum(dof, 1)), np.inf)
+        uniq, inv = np.unique(np.maximum(dof, 1), return_inverse=True)
+        limit = np.where(dof > 0, np.array([chi2_limit(s.quantile, float(d)) for d in uniq])[inv], np.inf)
     diverged = (dof > 0) & (nis_sum > limit)
     ess = np.asarray(result.ess, float)
     degenerate = np.isfinite(ess) & (ess < s.degenerate_ess)

@@ -16,10 +16,10 @@ from collections import deque
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
 
 from ..estimators.results import Estimate
-from .monitor import FLAG_BITS, HealthSettings, floor_cov, limit_jumps_inplace, step_limits, step_nis
+from .monitor import (FLAG_BITS, HealthSettings, chi2_limit, floor_cov, limit_jumps_inplace,
+                      step_limits, step_nis)
 from .screening import ScreenSettings, StreamScreen
 
 #: seed offset between the segments of a recording cut at gaps
@@ -135,7 +135,7 @@ class GuardedStream:
         self._terms.append((n, float(m)))
         with np.errstate(invalid="ignore", divide="ignore"):
             nis = nis_sum / max(dof, 1) if dof > 0 else np.nan
-            limit = chi2.ppf(s.quantile, max(dof, 1)) if dof > 0 else np.inf
+            limit = chi2_limit(s.quantile, float(max(dof, 1))) if dof > 0 else np.inf
         diverged = bool(dof > 0 and nis_sum > limit)
         degenerate = bool(np.isfinite(e.ess) and e.ess < s.degenerate_ess)
         bits = {"missing": e.n_missing > 0, "saturated": sat > 0, "rejected": rej > 0,
