@@ -101,7 +101,7 @@ def stream(mode: str, hours: float, block_h: float = 1.0, seed: int = 0, chunk_s
             err_n += 1
         t_block += chunk_s
         if (c + 1) % per_block == 0 or c + 1 == n_chunks:
-            out.blocks.append(Block(c * chunk_s / 3600 - t_block / 3600 + chunk_s / 3600,
+            out.blocks.append(Block(((c + 1) * chunk_s - t_block) / 3600,
                                     t_block / 3600, busy / t_block, rss_mb(), nan,
                                     tuple(err_sum / max(err_n, 1)), err_n, flagged,
                                     tuple(inside / max(err_n, 1))))

@@ -78,16 +78,17 @@ class Hub:
             self.client.username_pw_set(b.username, b.password)
         if b.tls:
             self.client.tls_set(ca_certs=b.ca_file)
-        for w in self.wearers.values():
-            self.client.will_set(topic(w.cfg.home, w.cfg.wearer, "status"),
-                                 json.dumps({"state": "offline"}), qos=1, retain=True)
-            break   # MQTT has one will per connection: the first wearer's; stop() marks all
+        # MQTT has one will per connection: the first wearer's status; shutdown() marks all
+        first = cfg.wearers[0]
+        self.client.will_set(topic(first.home, first.wearer, "status"),
+                             json.dumps({"state": "offline"}), qos=1, retain=True)
         self.client.reconnect_delay_set(1, 30)
         self.client.max_queued_messages_set(0)
         self.client.on_connect = self._on_connect
         self.client.on_message = self._on_message
         self.client.on_disconnect = self._on_disconnect
         self.connected = threading.Event()
+        self.behind = False
 
     # ---- network thread ------------------------------------------------------------
     def _on_connect(self, client, userdata, flags, reason, props):
@@ -192,8 +193,8 @@ class Hub:
     def _status(self, w, state):
         backlog = self.queue.qsize()
         behind = backlog > self.BEHIND
-        if behind != getattr(self, "_behind", False):
-            self._behind = behind
+        if behind != self.behind:
+            self.behind = behind
             self.log(f"{'falling behind' if behind else 'caught up'}: {backlog} messages queued")
         body = {"state": state, "method": w.pipe.method, "mode": w.cfg.mode,
                 "last_seq_answered": w.answered, "next_seq": w.pipe.next_seq,
