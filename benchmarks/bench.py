@@ -18,7 +18,19 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
    many wearers one core follows with them; ``refit-pool`` also as a ratio to
    ``refit-filter``'s in the same run), with the refit filters' time per sample (a sample
    that runs a fit takes far longer than the others);
-5. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
+5. the recommended methods, one row per mode (:func:`recommended_rows`: the method
+   :func:`limbkin.recommend` names for I2A in each mode, read at run time), on one simulated
+   reaching recording, through the public API (:func:`mode_figures`; ``offline``:
+   :func:`limbkin.estimate` over the whole recording; ``lagged`` and ``online``: each
+   sample handed alone to :func:`limbkin.stream`, the steady part after the fit windows
+   have filled): seconds of computing per second of data on one core, the wearers one core
+   follows (its inverse), the time from handing a sample to getting its answers (median,
+   99th percentile, slowest; offline: the whole recording's time), the ``tracemalloc``
+   peak of the run (offline at half the recording and the whole: how it grows with the
+   length), the target of issue 23 (:data:`TARGETS`) with whether it is met, and C-ERPF's
+   computing per second of data (3000 particles, the same recording, mode and path) with
+   the recommended method's ratio to it; ``--recommended`` prints only these rows;
+6. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
    the time C-ERPF's per-particle propagation takes (:func:`propagation_ns`) in units of
    that rate, and the arithmetic its generated loop asks for
    (:func:`limbkin.estimators.codegen.loop_arithmetic`), with the time its 6 square roots
@@ -46,6 +58,19 @@ from limbkin.model import LimbModel
 from limbkin.simulate import simulate
 
 RATE = 50.0
+
+
+def _feed(push, time_s, Z):
+    """Hand the samples to ``push(z, t)`` one at a time; returns (each call's seconds, the
+    answers the calls returned: a list of them, or one answer)."""
+    each = np.empty(len(time_s))
+    answers = 0
+    for k in range(len(time_s)):
+        a = time.perf_counter()
+        got = push(Z[k], time_s[k])
+        each[k] = time.perf_counter() - a
+        answers += len(got) if isinstance(got, list) else 1
+    return each, answers
 
 
 def _steps(flt, rec, n_steps, start=0):
@@ -264,20 +289,167 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
     model = with_regimes(sensors, HUMAN)
     cls, verb = {"lag-smoother": (FixedLagSmoother, "push"), "refit-filter": (RefitFilter, "step"),
                  "refit-pool": (RefitPool, "step")}[method]
-    feed = getattr(cls(model, x0=rec.truth[0]), verb)          # compiles the kernels
-    for k in range(int(3 * RATE)):
-        feed(rec.Z[k], rec.time[k])
-    est = cls(model, x0=rec.truth[0])
-    feed = getattr(est, verb)
+    n_warm = int(3 * RATE)
+    _feed(getattr(cls(model, x0=rec.truth[0]), verb), rec.time[:n_warm], rec.Z[:n_warm])  # compiles
+    each, _ = _feed(getattr(cls(model, x0=rec.truth[0]), verb), rec.time, rec.Z)
     per = np.zeros(int(np.ceil(duration)))
-    each = np.zeros(len(rec.time))
-    for k in range(len(rec.time)):
-        a = time.perf_counter()
-        feed(rec.Z[k], rec.time[k])
-        each[k] = time.perf_counter() - a
-        per[min(int(rec.time[k] - rec.time[0]), len(per) - 1)] += each[k]
+    np.add.at(per, np.minimum((rec.time - rec.time[0]).astype(int), len(per) - 1), each)
     filled = int(SolveSettings.fit_window_s) + 1
     return per[filled:], per[1:filled], each[rec.time - rec.time[0] >= filled]
+
+
+#: the recording the recommended methods are measured on (s), full run and --quick: the
+#: streams' steady cost starts once their fit windows have filled
+RECOMMENDED_S = {False: 90.0, True: 36.0}
+
+#: issue 23's targets per mode: seconds of computing per second of data and, online, the
+#: 99th percentile of the time to answer one sample
+TARGETS = {"offline": {"s_per_s": 0.005}, "lagged": {"s_per_s": 0.01},
+           "online": {"s_per_s": 0.02, "p99_s": 0.020}}
+
+
+def mode_figures(model, time_s, Z, mode: str, *, method=None, n_particles=None,
+                 settle_s: float = 0.0, memory: bool = True) -> dict:
+    """The cost of ``mode`` (its recommended method for ``model``, or ``method``) on one
+    recording, through the public API: ``offline`` times :func:`limbkin.estimate` over the
+    whole recording; ``lagged`` and ``online`` hand the samples one at a time to
+    :func:`limbkin.stream` (the product path: screening and health checks included) and time
+    each ``push`` (the time from handing a sample to getting the answers it makes final),
+    then ``flush`` the rest.  ``s_per_s``: seconds of computing per second of data, for the
+    streams over the samples ``settle_s`` or more after the start (the steady cost; the
+    flush, the stream's end, is not counted).  ``peak_MiB``: the ``tracemalloc`` peak of a
+    second, untimed run (NumPy and Python allocations from the estimator's construction to
+    its last answer, the recording itself outside).  ``cpu_per_wall``: the process's CPU
+    time over the timed run's wall time (about 1: one core)."""
+    from limbkin import Recording, estimate, stream
+
+    time_s, Z = np.asarray(time_s, float), np.asarray(Z, float)
+    dt = float(np.median(np.diff(time_s)))
+    steady = time_s - time_s[0] >= settle_s
+    if mode != "offline" and not steady.any():
+        raise ValueError(f"mode_figures: no sample {settle_s} s or more after the start")
+
+    def run():
+        if mode == "offline":
+            a = time.perf_counter()
+            res = estimate(Recording(time_s, Z, model), "offline", method=method,
+                           n_particles=n_particles)
+            return np.array([time.perf_counter() - a]), len(res.time), res.method
+        st = stream(model, mode, method=method, n_particles=n_particles)
+        each, answers = _feed(st.push, time_s, Z)
+        return each, answers + len(st.flush()), st.make.method
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    each, answers, name = run()
+    cpu_per_wall = (time.process_time() - c0) / (time.perf_counter() - w0)
+    row = {"mode": mode, "method": name, "samples": len(time_s), "answers": answers,
+           "seconds": len(time_s) * dt, "cpu_per_wall": cpu_per_wall}
+    if mode == "offline":
+        row.update(whole_s=float(each[0]), s_per_s=float(each[0]) / (len(time_s) * dt),
+                   latency_s=None)
+    else:
+        e = each[steady]
+        row.update(s_per_s=float(e.sum()) / (len(e) * dt),
+                   latency_s=(float(np.median(e)), float(np.percentile(e, 99)), float(e.max())))
+    row["wearers_per_core"] = 1.0 / row["s_per_s"]
+    row["peak_MiB"] = float("nan")
+    if memory:
+        tracing = tracemalloc.is_tracing()
+        if not tracing:
+            tracemalloc.start()
+        tracemalloc.reset_peak()
+        run()
+        row["peak_MiB"] = tracemalloc.get_traced_memory()[1] / 2**20
+        if not tracing:
+            tracemalloc.stop()
+    return row
+
+
+def meets_target(row) -> bool:
+    """Whether a :func:`mode_figures` row is within its mode's :data:`TARGETS`."""
+    t = TARGETS[row["mode"]]
+    return (row["s_per_s"] <= t["s_per_s"]
+            and ("p99_s" not in t or row["latency_s"][1] <= t["p99_s"]))
+
+
+def recommended_rows(seconds: float = 90.0, *, layout: str = "I2A", seed: int = 1,
+                     settle_s: float | None = None, warm_s: float = 3.0,
+                     c_erpf_particles: int = 3000) -> list[dict]:
+    """One :func:`mode_figures` row per mode of :data:`limbkin.MODES`, for the method
+    :func:`limbkin.recommend` names for ``layout`` (read now), on one simulated reaching
+    recording of ``seconds``; each row also holds C-ERPF's ``s_per_s`` (``c_erpf_particles``,
+    the same recording and mode, ``c_erpf_s_per_s``) and the ratio of the two
+    (``vs_c_erpf``), and whether the row meets the target (``meets``).  The offline row is
+    measured at half the recording and the whole (``lengths``: the two rows; the whole's
+    figures are the row's).  ``settle_s``: the streams' start left out of their steady cost
+    (None: the fit window of the lag and refit methods, plus a second).  Every method is
+    first run on a ``warm_s`` recording of another seed (compilation outside the timings)."""
+    from limbkin import MODES, recommend
+    from limbkin.estimators.fixedlag import SolveSettings
+
+    settle = SolveSettings.fit_window_s + 1.0 if settle_s is None else settle_s
+    model = LimbModel.preset(layout)
+    rec = simulate(model, seconds, RATE, seed, motion="reaching")
+    warm = simulate(model, warm_s, RATE, seed + 1000, motion="reaching")
+    rows = []
+    for mode in MODES:
+        advice = recommend(layout, mode)
+        c_erpf = {"method": "c-erpf", "n_particles": c_erpf_particles}
+        for kw in ({}, c_erpf):
+            mode_figures(model, warm.time, warm.Z, mode, memory=False, **kw)
+        if mode == "offline":
+            half = len(rec.time) // 2
+            lengths = [mode_figures(model, rec.time[:n], rec.Z[:n], mode)
+                       for n in (half, len(rec.time))]
+            row = dict(lengths[-1], lengths=lengths)
+        else:
+            row = mode_figures(model, rec.time, rec.Z, mode, settle_s=settle)
+        base = mode_figures(model, rec.time, rec.Z, mode, settle_s=settle, memory=False, **c_erpf)
+        row.update(layout=layout, transition=advice.transition,
+                   settle_s=0.0 if mode == "offline" else settle,
+                   c_erpf_s_per_s=base["s_per_s"], vs_c_erpf=row["s_per_s"] / base["s_per_s"],
+                   c_erpf_particles=c_erpf_particles, meets=meets_target(row))
+        rows.append(row)
+    return rows
+
+
+def print_recommended(rows, out=print):
+    """The :func:`recommended_rows` as a table, one row per mode, and the offline memory's
+    growth with the recording's length."""
+    def target(r):
+        t = TARGETS[r["mode"]]
+        return (("✓" if r["meets"] else "✗") + f" <= {t['s_per_s']:g} s/s"
+                + (f", p99 <= {t['p99_s'] * 1e3:g} ms" if "p99_s" in t else ""))
+
+    def latency(r):
+        if r["latency_s"] is None:
+            return f"whole recording {r['whole_s']:.2f} s"
+        return " / ".join(f"{v * 1e3:.2f}" for v in r["latency_s"])
+
+    table = [("mode", "method (transition)", "s/s", "wearers/core", "latency med / p99 / max ms",
+              "peak MiB", "target", f"C-ERPF {rows[0]['c_erpf_particles']} s/s", "/ C-ERPF")]
+    table += [(r["mode"], f"{r['method']} ({r['transition']})", f"{r['s_per_s']:.4f}",
+               f"{r['wearers_per_core']:.1f}", latency(r), f"{r['peak_MiB']:.2f}", target(r),
+               f"{r['c_erpf_s_per_s']:.4f}", f"{r['vs_c_erpf']:.1f}x") for r in rows]
+    width = [max(len(line[i]) for line in table) for i in range(len(table[0]))]
+    left = (0, 1, 6)                                   # text columns; the figures to the right
+    out(f"recommended methods, {rows[0]['layout']}, one core, one wearer, a reaching recording "
+        f"of {max(r['seconds'] for r in rows):.0f} s (streams: each sample handed over alone, "
+        f"the steady cost after {max(r['settle_s'] for r in rows):.0f} s):")
+    for line in table:
+        out("  ".join(c.ljust(w) if i in left else c.rjust(w)
+                      for i, (c, w) in enumerate(zip(line, width))).rstrip())
+    for r in rows:
+        if "lengths" in r:
+            (a, b) = r["lengths"]
+            out(f"{r['mode']} {r['method']} at {a['seconds']:.0f} s / {b['seconds']:.0f} s of "
+                f"recording: peak {a['peak_MiB']:.2f} / {b['peak_MiB']:.2f} MiB "
+                f"({b['peak_MiB'] / a['peak_MiB']:.2f}x for {b['seconds'] / a['seconds']:.1f}x the "
+                f"length), {a['s_per_s']:.4f} / {b['s_per_s']:.4f} s/s")
+    cpu = [x["cpu_per_wall"] for r in rows for x in r.get("lengths", [r])]
+    out(f"process CPU time / wall time of the timed runs: {min(cpu):.2f}-{max(cpu):.2f} (below 1: "
+        f"the machine was busy and the times are inflated); lagged answers come their lag late "
+        f"on top of the latency")
 
 
 def run(quick: bool = False, out=print):
@@ -341,6 +513,8 @@ def run(quick: bool = False, out=print):
             f"{np.median(filling_r):.3f} s while filling{ratio}), {1.0 / rmed:.1f} wearers per "
             f"core; one sample: median {np.median(each) * 1e3:.2f} ms, a sample that runs the fit "
             f"up to {each.max() * 1e3:.0f} ms")
+    recommended = recommended_rows(RECOMMENDED_S[quick])
+    print_recommended(recommended, out)
     peak = vector_peak(reps=200 if quick else 1000)
     ns = propagation_ns(model, rec, reps=100 if quick else 500)
     roots = roots_ns(reps=200 if quick else 1000)
@@ -356,7 +530,7 @@ def run(quick: bool = False, out=print):
             "lag_smoother_s_per_s": med, "refit_filter_s_per_s": refit["refit-filter"],
             "refit_filter_worst_sample_s": worst["refit-filter"], "refit_pool_s_per_s": refit["refit-pool"],
             "multiply_adds_per_s": peak, "propagation_ns": ns, "loop_ops": ar["ops"],
-            "roots_ns": roots}
+            "roots_ns": roots, "recommended": recommended}
 
 
 def main(argv=None) -> int:
@@ -365,11 +539,18 @@ def main(argv=None) -> int:
         description="Print speed figures of C-ERPF on I2A: compiled path vs the NumPy reference at "
                     "300, 3000 and 30000 particles, wearers followed in real time on all cores, "
                     "online step latency, EKF samples/s, the RBPF's step, the streaming methods' "
-                    "computing per second of data and the propagation kernel's roofline.")
+                    "computing per second of data, the recommended methods' cost per mode against "
+                    "the targets and C-ERPF, and the propagation kernel's roofline.")
     p.add_argument("--quick", action="store_true", help="smaller sizes and budgets (a smoke run)")
+    p.add_argument("--recommended", action="store_true",
+                   help="print only the recommended methods' rows (every mode: computing per second "
+                        "of data, wearers per core, latency, peak memory, the target, C-ERPF's cost)")
     a = p.parse_args(argv)
     try:
-        run(quick=a.quick)
+        if a.recommended:
+            print_recommended(recommended_rows(RECOMMENDED_S[a.quick]))
+        else:
+            run(quick=a.quick)
     except BrokenPipeError:  # output piped into e.g. `head`
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
