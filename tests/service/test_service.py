@@ -234,7 +234,8 @@ def test_kill_9_and_a_broker_restart_lose_nothing(tmp_path, broker):
     want = limbkin.estimate(limbkin.Recording(r.time, r.Z, I2A), "online", method="c-ekf")
     np.testing.assert_array_equal(d["phi1"].to_numpy(), want.mean[:, 0])
     raw = Store(tmp_path / "store", create=False).raw_table("home1", "w1")
-    assert len(raw) == len(r.time)
+    assert len(raw) == len(r.time)                 # each sample once, bit for bit
+    np.testing.assert_array_equal(raw.to_numpy().view("<u8"), np.column_stack([r.time, r.Z]).view("<u8"))
 
 
 def test_bad_configurations_stop_before_anything_starts(tmp_path):

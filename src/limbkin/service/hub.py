@@ -15,8 +15,9 @@ messages the broker redelivers.  A broker restart is ridden out by reconnecting 
 backoff (1 s to 30 s).
 
 Messages are processed on one worker thread in arrival order; the network thread only
-queues them.  ``SIGINT`` / ``SIGTERM``: finish the queue, checkpoint, publish ``stopped``,
-disconnect, exit 0.
+queues them.  ``SIGINT`` / ``SIGTERM``: finish the queue, checkpoint (which also packs each
+wearer's last raw samples, :mod:`limbkin.service.store`), publish ``stopped``, disconnect,
+exit 0.
 """
 from __future__ import annotations
 
@@ -118,19 +119,16 @@ class Hub:
             if w.restored is None:
                 continue
             nxt = w.pipe.next_seq if w.pipe.next_seq is not None else -(2**62)
-            rows = [r for r in self.store.raw_since(w.cfg.home, w.cfg.wearer, nxt)
-                    if r[0] not in w.pipe.buffer]
-            if rows:
-                seq = np.array([r[0] for r in rows], np.int64)
-                t = np.array([r[1] for r in rows])
-                Z = np.array([r[2] for r in rows])
-                w.pipe.accept(seq, t, Z)
+            seq, t, Z = self.store.raw_since(w.cfg.home, w.cfg.wearer, nxt)
+            keep = np.array([s not in w.pipe.buffer for s in seq.tolist()], bool)
+            if keep.any():
+                w.pipe.accept(seq[keep], t[keep], Z[keep])
             answers = w.pipe.release()
             self.store.begin()
             new = self.store.add_answers(w.cfg.home, w.cfg.wearer, answers)
             self.store.commit()
             self.log(f"{w.cfg.key}: restored from the checkpoint at seq {w.restored}, "
-                     f"{len(rows)} stored samples re-fed, {sum(new)} answers recovered")
+                     f"{int(keep.sum())} stored samples re-fed, {sum(new)} answers recovered")
 
     def process(self, msg):
         parts = msg.topic.split("/")
@@ -231,7 +229,8 @@ class Hub:
         self.store.begin()
         for w in self.wearers.values():
             if w.pipe.next_seq is not None:
-                self.store.save_checkpoint(w.cfg.home, w.cfg.wearer, w.pipe.next_seq, w.pipe.snapshot())
+                self.store.save_checkpoint(w.cfg.home, w.cfg.wearer, w.pipe.next_seq, w.pipe.snapshot(),
+                                           pack_all=True)
         self.store.commit()
         for w in self.wearers.values():
             self._status(w, "stopped")
