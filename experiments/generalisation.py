@@ -30,7 +30,7 @@ OUT = ROOT / "docs" / "results" / "generalisation.md"
 def plan_from(a) -> P.Plan:
     if a.quick:
         return P.Plan(families=("reaching", "strokes", "human"), geometries=("table6-2",),
-                      methods=("map-smoother+human", "c-erpf"), seeds=1, duration=10.0,
+                      methods=("map-smoother+human-adl", "c-erpf"), compare=("map-smoother+human",), seeds=1, duration=10.0,
                       train_per_source=1, train_duration=10.0, subject_folds=2)
     extra = tuple((lay, "table6-2") for lay in ("IAG", "IA"))
     return P.Plan(seeds=a.seeds, duration=a.duration, extra=extra,
@@ -76,8 +76,11 @@ def page(plan, rows, command, seconds) -> str:
              f"from raw runs on them ({plan.train_per_source} recordings of {plan.train_duration:g} s per "
              "generator, one per human subject); folds leave one generator family out, or a third of the "
              f"subjects ({plan.subject_folds} groups). `limbkin.evaluation.protocol.check_held_out` refuses any "
-             "cell whose parts saw its family or subject. The shipped parts are those limbkin ships (fitted on "
-             "its own three generators), scored on the families they did not see.", "",
+             "cell whose parts saw its family or subject. The shipped parts are those limbkin ships, scored on "
+             "the families they did not see: `human` (fitted on its own three generators; the earlier "
+             "recommendations, for comparison) and `human-adl` (fitted as the fold without `strokes` is, on "
+             "those generators and every human subject; so its folds' cells on the human families are what it "
+             "gives on people it never saw, and `strokes` checks the shipped parts themselves).", "",
              f"{len(rows)} runs in {seconds / 60:.0f} min.", "",
              "## Every geometry pooled", "", format_summary(rows, offline),
              "## Per geometry", "", format_tables(rows, offline)]

@@ -79,7 +79,7 @@ def recommend(layout, mode: str = "offline") -> Recommendation:
 
 def with_transition(model: LimbModel, transition: str | None) -> LimbModel:
     """``model`` under ``transition``: ``layout`` (or None) keeps the layout's own, a built-in
-    name (``human``, ``human-reverting``) puts those regimes on it."""
+    name (``human-adl``, ``human``, or either with ``-reverting``) puts those regimes on it."""
     if transition in (None, "layout"):
         return model
     if transition not in BUILTIN:

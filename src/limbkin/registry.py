@@ -24,7 +24,11 @@ from typing import Callable
 from .errors import InputError
 
 KINDS = ("online", "lagged", "offline")
-TRANSITIONS = ("layout", "human", "human-reverting")
+#: ``layout`` keeps the layout's own transition; the others are the built-in regime models
+#: (:data:`limbkin.model.regimes.BUILTIN`)
+TRANSITIONS = ("layout", "human", "human-reverting", "human-adl", "human-adl-reverting")
+#: the transitions without velocity reversion (for methods that cannot carry it)
+CONSTANT_ACCELERATION = tuple(t for t in TRANSITIONS if not t.endswith("-reverting"))
 
 
 @dataclass(frozen=True)

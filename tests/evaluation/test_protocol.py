@@ -19,16 +19,23 @@ needs_data = pytest.mark.skipif(not SUBJECTS, reason="../shared/data/arm_motion 
 def test_the_shipped_parts_cannot_be_scored_on_what_they_were_fitted_on(family):
     case = Case(family, "table3", "I2A", 0)
     with pytest.raises(SplitError, match=family):
-        check_held_out(SHIPPED, case)
+        check_held_out(SHIPPED["human"], case)
     with pytest.raises(SplitError):
-        run_case(case, "map-smoother+human", SHIPPED)
+        run_case(case, "map-smoother+human", SHIPPED["human"])
+    with pytest.raises(SplitError, match=family):
+        run_case(case, "map-smoother+human-adl", SHIPPED["human-adl"])
 
 
 @needs_data
 def test_the_shipped_parts_are_held_out_for_the_new_families():
     for case in (Case("strokes", "table3", "I2A", 0), Case("human", "table6-2", "I2A", 0, "ADL001"),
                  Case("human-trunk", "random", "IA", 0, "ADL011")):
-        check_held_out(SHIPPED, case)
+        check_held_out(SHIPPED["human"], case)
+    check_held_out(SHIPPED["human-adl"], Case("strokes", "table3", "I2A", 0))
+    for subject in SUBJECTS:       # human-adl saw every subject, with or without trunk motion
+        for family in ("human", "human-trunk"):
+            with pytest.raises(SplitError, match=subject):
+                check_held_out(SHIPPED["human-adl"], Case(family, "table3", "I2A", 0, subject))
 
 
 @needs_data

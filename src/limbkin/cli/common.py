@@ -31,9 +31,10 @@ def method_help() -> str:
 
 
 TRANSITION_HELP = ("expert override of the transition model: 'layout' (the layout's own; the paper's Q "
-                   "for the presets), 'human' (hold / slow / moving regimes fitted to simulated arm "
-                   "motion) or 'human-reverting' (human's regimes with velocity reversion); default: "
-                   "the mode's recommendation (docs/choosing-a-method.md)")
+                   "for the presets), 'human-adl' (hold / slow / moving regimes fitted to real human arm "
+                   "motion), 'human' (the same fitted to simulated arm motion only), or either with "
+                   "'-reverting' (velocity reversion); default: the mode's recommendation "
+                   "(docs/choosing-a-method.md)")
 
 
 def fmt(description):

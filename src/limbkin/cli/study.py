@@ -165,7 +165,8 @@ def _generalisation(a):
             if name not in METHODS or (tr and tr not in TRANSITIONS[1:]):
                 raise InputError(f"--methods: unknown method '{m}': expected METHOD or METHOD+TRANSITION "
                                  f"with METHOD one of {', '.join(METHODS)}")
-    plan = P.Plan(geometries=("table6-2",), methods=methods, seeds=a.runs, duration=a.duration)
+    plan = P.Plan(geometries=("table6-2",), methods=methods, seeds=a.runs, duration=a.duration,
+                  compare=() if a.methods else P.COMPARE_METHODS)
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
     with process_pool(a.workers or 2) as pool:
         rows = P.run_protocol(plan, pool=pool, log=log)

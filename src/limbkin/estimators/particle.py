@@ -53,7 +53,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.limb import LimbModel
-from ..registry import register
+from ..registry import CONSTANT_ACCELERATION, register
 from . import reference as ref
 from . import resampling
 from .base import OnlineFilter
@@ -421,7 +421,7 @@ class ParticleFilter(OnlineFilter):
 
 
 @register("c-erpf", kind="online", settings=ParticleSettings, particles=3000,
-          transitions=("layout", "human"), paper="§III-C, Table 1",
+          transitions=CONSTANT_ACCELERATION, paper="§III-C, Table 1",
           summary="the paper's constrained extended regularised particle filter; best with sensors on both segments")
 def CERPF(model, n_particles=3000, **kw):
     """C-ERPF (Table 1 with the projection of §III-C5): the paper's proposed method."""
@@ -429,7 +429,7 @@ def CERPF(model, n_particles=3000, **kw):
 
 
 @register("erpf", kind="online", settings=ParticleSettings, particles=3000,
-          transitions=("layout", "human"), paper="§IV-B",
+          transitions=CONSTANT_ACCELERATION, paper="§IV-B",
           summary="the ERPF without bounds: a baseline of the paper's Table 5")
 def ERPF(model, n_particles=3000, **kw):
     """ERPF: as C-ERPF without constraints (bounds at +-infinity, §IV-B)."""
@@ -437,7 +437,7 @@ def ERPF(model, n_particles=3000, **kw):
 
 
 @register("bootstrap", kind="online", settings=BootstrapSettings, particles=3000,
-          transitions=("layout", "human"), paper="ref. [36]",
+          transitions=CONSTANT_ACCELERATION, paper="ref. [36]",
           summary="bootstrap SIR filter (transition proposal): a textbook baseline")
 def Bootstrap(model, n_particles=3000, **kw):
     """Bootstrap SIR filter: transition (9) as proposal, indicator of C, no regularisation."""

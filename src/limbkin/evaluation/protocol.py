@@ -22,8 +22,11 @@ convention.
 **Folds** (:func:`folds`): leave-one-family-out for the generators (train on the other
 generators and on every human subject), leave-subjects-out for the human families (the
 subjects in ``subject_folds`` groups; train on the generators and the other groups'
-subjects).  ``SHIPPED`` are the built-in parts as a user gets them today: fitted on limbkin's
-three generators, so held out for ``strokes`` and the human families only.
+subjects).  ``SHIPPED`` are the built-in parts as a user gets them, per transition: ``human``
+fitted on limbkin's three generators (held out for ``strokes`` and the human families);
+``human-adl`` fitted as the fold without ``strokes`` is (those generators and every human
+subject; held out for ``strokes`` only) -- the folds' scores on the human families are
+what its fitting procedure gives on people it never saw.
 
 Training cases use seeds from :data:`TRAIN_SEED` on, evaluation cases from 0, each case's
 random streams spawned from ``SeedSequence([seed, family, subject, geometry, layout])``;
@@ -125,25 +128,47 @@ class FittedParts:
     seen: frozenset = frozenset()
 
     def regimes_for(self, transition: str) -> Regimes:
-        """The regimes of ``human`` (constant acceleration) or ``human-reverting``."""
-        if transition == "human":
+        """The regimes under ``transition``: ``human`` or ``human-adl`` (constant acceleration),
+        or either with ``-reverting`` (the same noise, velocity reversion)."""
+        base = transition.removesuffix("-reverting")
+        if base not in FITTED_TRANSITIONS:
+            raise InputError(f"fitted parts: transition {transition!r}: expected one of "
+                             f"{', '.join(t + s for t in FITTED_TRANSITIONS for s in ('', '-reverting'))}")
+        if base == transition:
             return self.regimes
-        if transition == "human-reverting":
-            return Regimes(q=self.regimes.q, switch=self.regimes.switch,
-                           name=self.regimes.name + "-reverting", kappa=REVERTING_KAPPA)
-        raise InputError(f"fitted parts: transition {transition!r}: expected human or human-reverting")
+        return Regimes(q=self.regimes.q, switch=self.regimes.switch,
+                       name=self.regimes.name + "-reverting", kappa=REVERTING_KAPPA)
 
 
-def _shipped() -> FittedParts:
+#: the built-in transitions whose parts are fitted (their regimes and sd factors)
+FITTED_TRANSITIONS = ("human", "human-adl")
+#: the fold that fits the shipped ``human-adl`` parts: every source but the ``strokes``
+#: generator, which stays held out from them (experiments/human_adl.py)
+SHIPPED_FOLD = "without strokes"
+
+
+def _shipped() -> dict[str, FittedParts]:
     from ..calibration.sd_factors import table
 
     tab = table()
-    f = {f"{m}+{tr}": v for tr, ms in tab.items() for m, v in ms.items()}
-    return FittedParts("shipped", BUILTIN["human"], f,
-                       frozenset(Source(fam) for fam in LIMBKIN_GENERATORS))
+    out = {}
+    for base, seen in (("human", frozenset(Source(f) for f in LIMBKIN_GENERATORS)),
+                       ("human-adl", frozenset([*(Source(f) for f in LIMBKIN_GENERATORS), Source("human")]))):
+        f = {f"{m}+{tr}": v for tr in (base, base + "-reverting") for m, v in tab.get(tr, {}).items()}
+        out[base] = FittedParts(f"shipped {base}", BUILTIN[base], f, seen)
+    return out
 
 
+#: The built-in parts as a user gets them, by transition: ``human`` fitted on limbkin's three
+#: generators; ``human-adl`` on those and every human subject (a ``Source("human")`` with no
+#: subject: it saw them all), held out for ``strokes`` only.
 SHIPPED = _shipped()
+
+
+def shipped_for(spec: str) -> FittedParts | None:
+    """The shipped parts a ``METHOD+TRANSITION`` spec runs on (None: ``layout``, no parts)."""
+    tr = _method(spec)[1]
+    return None if tr == "layout" else SHIPPED[tr.removesuffix("-reverting")]
 
 
 def check_held_out(parts: FittedParts, case: Case) -> None:
@@ -276,7 +301,9 @@ def training_cases(fold: Fold, per_source: int = 2, duration: float = 20.0, layo
 
 # ---- the whole protocol -----------------------------------------------------------
 #: the methods the protocol scores by default: the recommended ones and the paper's
-DEFAULT_METHODS = ("map-smoother+human", "lag-smoother+human", "refit-pool+human-reverting", "c-erpf")
+DEFAULT_METHODS = ("map-smoother+human-adl", "lag-smoother+human-adl", "refit-pool+human-adl-reverting", "c-erpf")
+#: scored on their shipped parts only, for comparison: the recommendations before ``human-adl``
+COMPARE_METHODS = ("map-smoother+human", "lag-smoother+human", "refit-pool+human-reverting")
 
 
 @dataclass(frozen=True)
@@ -284,7 +311,8 @@ class Plan:
     """What :func:`run_protocol` scores: ``families`` x ``geometries`` x ``layouts`` x
     ``methods``, ``seeds`` recordings per cell (``subject_seeds`` per subject for the human
     families) of ``duration`` s; ``parts``: ``folds`` (fitted per fold, module doc), ``shipped`` (the
-    built-in parts, on the families they did not see), or both; ``extra`` cells
+    built-in parts, :data:`SHIPPED`, on the families they did not see), or both; ``compare``:
+    specs scored on their shipped parts only (the earlier defaults); ``extra`` cells
     [(layout, geometry)] beyond the full grid (e.g. IAG and IA on one geometry)."""
 
     families: tuple = tuple(FAMILIES)
@@ -295,6 +323,7 @@ class Plan:
     subject_seeds: int = 1
     duration: float = 20.0
     parts: tuple = ("folds", "shipped")
+    compare: tuple = COMPARE_METHODS
     extra: tuple = ()
     train_per_source: int = 2
     train_duration: float = 20.0
@@ -311,7 +340,7 @@ def _score_job(case, spec, parts, errors, data):
 def run_protocol(plan: Plan, pool=None, data=None, log=None) -> list[dict]:
     """Score every cell of ``plan``; returns one dict per (case, method, parts) with the
     scores of :func:`score_case`, ``method`` and ``parts`` (the parts' name: the fold's,
-    or ``shipped``).  ``pool``: an executor (None: here); ``log``: a callable for progress
+    or ``shipped <transition>``).  ``pool``: an executor (None: here); ``log``: a callable for progress
     lines."""
     say = log or (lambda s: None)
     subjects = human_subjects(data) if any(FAMILIES[f].per_subject for f in plan.families) else ()
@@ -342,10 +371,13 @@ def run_protocol(plan: Plan, pool=None, data=None, log=None) -> list[dict]:
     if "shipped" in plan.parts:
         srcs = [Source(f) for f in plan.families if not FAMILIES[f].per_subject and FAMILIES[f].source == f] + \
                [Source("human", s) for s in subjects]
-        held = [c for c in cases_for(srcs) if not _seen(SHIPPED, c)]
-        for case in held:
-            for spec in plan.methods:
-                jobs.append((spec, submit(_score_job, case, spec, SHIPPED, plan.errors, data)))
+        for spec in dict.fromkeys(plan.methods + plan.compare):
+            parts = shipped_for(spec)
+            if parts is None:          # the layout's own transition: nothing fitted, as in the folds
+                continue
+            for case in cases_for(srcs):
+                if not _seen(parts, case):
+                    jobs.append((spec, submit(_score_job, case, spec, parts, plan.errors, data)))
     out = []
     for k, (spec, fut) in enumerate(jobs):
         r = fut.result()

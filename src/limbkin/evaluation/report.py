@@ -19,7 +19,7 @@ def aggregate(rows, by=("parts_kind", "layout", "method", "family", "geometry"))
     groups = defaultdict(list)
     for r in rows:
         c = r["case"]
-        key = {"parts_kind": "shipped" if r["parts"] == "shipped" else "folds", "layout": c.layout,
+        key = {"parts_kind": "shipped" if r["parts"].startswith("shipped") else "folds", "layout": c.layout,
                "method": r["method"], "family": c.family, "geometry": c.geometry}
         groups[tuple(key[k] for k in by)].append(r)
     out = {}
@@ -52,7 +52,7 @@ def format_tables(rows, offline_methods=()) -> str:
         keys = sorted({k[1:3] for k in agg if k[0] == pk})
         if not keys:
             continue
-        lines.append(f"### Fitted parts: {'per fold (held out)' if pk == 'folds' else 'shipped (fitted on protocol, reaching, sinusoidal)'}")
+        lines.append(f"### Fitted parts: {'per fold (held out)' if pk == 'folds' else 'shipped (human: fitted on protocol, reaching, sinusoidal; human-adl: those and every human subject)'}")
         lines.append("")
         for lay, meth in keys:
             lines.append(f"#### {meth} · {lay}")

@@ -26,7 +26,9 @@ and when to refit them.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -226,8 +228,6 @@ HUMAN = Regimes(
 #: docs/negative-results.md ("Velocity reversion: the rate κ, and where to use it").
 HUMAN_REVERTING = Regimes(q=HUMAN.q, switch=HUMAN.switch, name="human-reverting", kappa=(10.0, 10.0))
 
-#: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
-BUILTIN = {"human": HUMAN, "human-reverting": HUMAN_REVERTING}
 
 
 def from_dict(d: dict, where: str) -> Regimes:
@@ -250,3 +250,29 @@ def from_dict(d: dict, where: str) -> Regimes:
         raise InputError(f"{where}: expected arrays of numbers ({e})") from None
     except InputError as e:
         raise InputError(f"{where}: {e}") from None
+
+
+#: Where the ``human-adl`` regimes are kept: written by ``experiments/human_adl.py``.
+HUMAN_ADL_PATH = Path(__file__).with_name("human_adl.toml")
+
+
+def _load(path: Path, name: str) -> Regimes:
+    """The regime model in the ``[transition.regimes]`` table of ``path``, named ``name``."""
+    doc = tomllib.loads(path.read_text())
+    return replace(from_dict(doc["transition"]["regimes"], f"{path}: transition.regimes"), name=name)
+
+
+def _builtin() -> dict:
+    adl = _load(HUMAN_ADL_PATH, "human-adl")
+    adl_rev = Regimes(q=adl.q, switch=adl.switch, name="human-adl-reverting", kappa=HUMAN_REVERTING.kappa)
+    return {"human": HUMAN, "human-reverting": HUMAN_REVERTING, "human-adl": adl,
+            "human-adl-reverting": adl_rev}
+
+
+#: Built-in regime models by name (``[transition] regimes = "human"``, ``--transition human``).
+#: ``human-adl``: fitted by :func:`limbkin.model.fit_regimes` on real human arm motion (the
+#: 11 subjects of the UE-ADL recordings) and limbkin's protocol, reaching and sinusoidal
+#: motion, the training cases of the generalisation protocol
+#: (:mod:`limbkin.evaluation.protocol`, its fold without ``strokes``); ``human-adl-reverting``
+#: is the same noise with HUMAN_REVERTING's velocity reversion.
+BUILTIN = _builtin()

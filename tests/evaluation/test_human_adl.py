@@ -1,0 +1,78 @@
+"""The built-in ``human-adl`` parts are the protocol's own fit, and that fit's bands hold on
+people it never saw."""
+import numpy as np
+import pytest
+
+import limbkin
+from limbkin.calibration.sd_factors import table
+from limbkin.errors import InputError
+from limbkin.evaluation.protocol import (SHIPPED, SHIPPED_FOLD, Case, Plan, check_held_out, fit_parts,
+                                         folds, score_case, training_cases)
+from limbkin.model.regimes import BUILTIN
+from limbkin.registry import METHODS
+from limbkin.simulate import human
+
+try:
+    SUBJECTS = human.subjects()
+except InputError:
+    SUBJECTS = ()
+needs_data = pytest.mark.skipif(not SUBJECTS, reason="../shared/data/arm_motion is not beside the project")
+
+
+@needs_data
+def test_the_shipped_human_adl_regimes_are_the_protocols_fit_on_its_fold_without_strokes():
+    """Refitting the regimes on the training cases of the fold without ``strokes`` gives the
+    stored ones (kept to 8 significant digits); the reverting variant shares its noise."""
+    fold = next(f for f in folds(SUBJECTS) if f.name == SHIPPED_FOLD)
+    parts = fit_parts("human-adl", training_cases(fold), (), Plan().errors)     # regimes only
+    got, want = parts.regimes, BUILTIN["human-adl"]
+    np.testing.assert_allclose(np.asarray(want.q), np.asarray(got.q), rtol=1e-6, atol=0)
+    np.testing.assert_allclose(np.asarray(want.switch), np.asarray(got.switch), rtol=1e-6, atol=1e-12)
+    rev = BUILTIN["human-adl-reverting"]
+    assert rev.q == want.q and rev.switch == want.switch and rev.kappa == BUILTIN["human-reverting"].kappa
+    assert SHIPPED["human-adl"].regimes is want
+
+
+def test_every_method_with_sd_factors_has_them_under_human_adl():
+    """A user naming ``--transition human-adl[-reverting]`` gets fitted bands on every method
+    that takes sd factors and that transition (none runs raw by omission)."""
+    tab = table()
+    for tr in ("human-adl", "human-adl-reverting"):
+        for m, info in METHODS.items():
+            if "sd_factors" in info.options and tr in info.transitions:
+                assert m in tab[tr], (tr, m)       # the table's reader checks 6 positive factors
+
+
+def test_the_recommended_transitions_run_through_the_public_api():
+    """The distal-only recommendations name human-adl transitions the registry knows, and a
+    method that cannot carry velocity reversion refuses the reverting one by name."""
+    for mode in limbkin.MODES:
+        rec = limbkin.recommend("I2A", mode)
+        assert rec.transition.startswith("human-adl"), rec
+        assert rec.transition in METHODS[rec.method].transitions
+    assert "human-adl" in METHODS["c-erpf"].transitions
+    assert "human-adl-reverting" not in METHODS["c-erpf"].transitions
+
+
+@needs_data
+@pytest.mark.slow
+def test_human_adl_fitting_gives_honest_bands_on_held_out_people():
+    """The ``human-adl`` procedure on a fold that leaves a third of the subjects out (one training
+    recording per source, to keep it short): map-smoother's +-1 sd band on the held-out
+    subjects' phi1 and phi2, pooled over two recordings per subject, holds the truth 68 % of the time
+    within three standard errors of the recordings' spread, and is wider than the
+    ``human`` parts' on the same recordings (which never saw any person)."""
+    fold = next(f for f in folds(SUBJECTS) if f.test[0].subject)
+    held = [s.subject for s in fold.test]
+    spec = "map-smoother+human-adl"
+    parts = fit_parts("test fold", training_cases(fold, per_source=1), (spec,), Plan().errors)
+    cases = [Case("human", g, "I2A", 0, s) for s in held for g in ("table6-2", "random")]
+    for c in cases:
+        check_held_out(parts, c)
+    adl = [score_case(c, spec, parts, Plan().errors) for c in cases]
+    old = [score_case(c, "map-smoother+human", SHIPPED["human"], Plan().errors) for c in cases]
+    for angle in ("phi1", "phi2"):
+        cov = np.array([r["cover1"][angle] for r in adl])
+        se = cov.std(ddof=1) / np.sqrt(len(cov))
+        assert abs(cov.mean() - 0.6827) <= 3 * se + 0.02, (angle, cov.mean(), se)
+        assert cov.mean() > np.mean([r["cover1"][angle] for r in old]) + 0.15
