@@ -201,6 +201,16 @@ def test_duplicates_reordering_gaps_and_malformed_messages(tmp_path, broker):
     t = r.time.copy()
     want = limbkin.estimate(limbkin.Recording(t, Z, I2A), "online", method="c-ekf")
     np.testing.assert_allclose(d["phi1"].to_numpy(), want.mean[:, 0], atol=1e-12)
+    # the raw export is what the estimator was fed (the gap's rows empty, at the carried
+    # times): estimating it again gives the stored answers exactly
+    from limbkin.cli.main import main
+
+    assert main(["store", "export", str(tmp_path / "store"), "--home", "home1", "--wearer", "w1",
+                 "--raw", "-o", str(tmp_path / "raw.csv")]) == 0
+    rec = limbkin.read_recording(tmp_path / "raw.csv", "I2A")
+    assert len(rec.time) == len(r.time) and np.isnan(rec.Z[80:90]).all()
+    again = limbkin.estimate(rec, "online", method="c-ekf")
+    np.testing.assert_array_equal(again.mean, d[["phi1", "omega1", "alpha1", "phi2", "omega2", "alpha2"]].to_numpy())
 
 
 def test_kill_9_and_a_broker_restart_lose_nothing(tmp_path, broker):

@@ -26,8 +26,9 @@ def add_parsers(sub) -> dict:
 
     st = sub.add_parser("store", help="read the hub's store", **fmt(
         "Read a hub store back: `limbkin store export STORE --home H --wearer W -o est.csv` "
-        "writes the answers as an estimate CSV (.parquet: Parquet); --raw writes the raw samples "
-        "as a recording CSV (for `limbkin estimate` / `batch`)."))
+        "writes the answers as an estimate CSV (.parquet: Parquet); --raw writes the samples as "
+        "the estimator was fed them, a recording CSV with an empty row where a seq never came "
+        "(`limbkin estimate` on it gives the service's answers; `batch` re-estimates it)."))
     ss = st.add_subparsers(dest="store_command", metavar="ACTION")
     ss.required = True
     ex = ss.add_parser("export", help="write a wearer's answers (or raw samples)")
@@ -36,7 +37,7 @@ def add_parsers(sub) -> dict:
     ex.add_argument("--wearer", required=True)
     ex.add_argument("--from", dest="t_from", type=float, default=None, help="first time (device s)")
     ex.add_argument("--to", dest="t_to", type=float, default=None, help="last time (device s)")
-    ex.add_argument("--raw", action="store_true", help="the raw samples, as a recording CSV")
+    ex.add_argument("--raw", action="store_true", help="the samples as fed to the estimator, as a recording CSV")
     ex.add_argument("-o", "--output", required=True, help=".csv or .parquet")
     return {"serve": cmd_serve, "replay": cmd_replay, "store": cmd_store}
 
@@ -61,7 +62,7 @@ def cmd_store(a):
     from ..service.store import Store
 
     s = Store(a.store, create=False)
-    df = s.raw_table(a.home, a.wearer) if a.raw else s.answer_table(a.home, a.wearer, a.t_from, a.t_to)
+    df = s.fed_table(a.home, a.wearer) if a.raw else s.answer_table(a.home, a.wearer, a.t_from, a.t_to)
     out = Path(a.output)
     if out.parent and not out.parent.exists():
         raise InputError(f"{out}: folder {out.parent} does not exist")

@@ -388,6 +388,35 @@ class Store:
         df["flags"] = [r[5] for r in rows]
         return df
 
+    def fed_table(self, home, wearer):
+        """The samples as the wearer's estimator was fed them, a recording table (time,
+        channels) in seq order: every answered seq at its answer's time, with the raw
+        readings where they came (empty where the service carried a missing seq, or a
+        reading whose time did not follow its predecessor's), then the samples received
+        but not answered yet.  ``limbkin estimate`` on it gives the service's answers."""
+        raw = self.raw_table(home, wearer)
+        wid = self._wid(home, wearer, create=False)
+        seq_raw, _ = self._read(wid, "1", ())
+        ans = self.db.execute("SELECT seq, time FROM answers WHERE wid=? ORDER BY seq", (wid,)).fetchall()
+        a_seq = np.array([r[0] for r in ans], np.int64)
+        a_time = np.array([r[1] for r in ans], float)
+        ch = list(raw.columns[1:])
+        Z = np.full((len(a_seq), len(ch)), np.nan)
+        at = np.searchsorted(seq_raw, a_seq)
+        hit = (at < len(seq_raw)) & (seq_raw[np.minimum(at, len(seq_raw) - 1)] == a_seq) if len(seq_raw) else \
+            np.zeros(len(a_seq), bool)
+        src = at[hit]
+        same = raw["time"].to_numpy()[src] == a_time[hit]
+        rows = np.flatnonzero(hit)[same]
+        Z[rows] = raw[ch].to_numpy()[src[same]]
+        last = a_seq[-1] if len(a_seq) else np.iinfo(np.int64).min
+        later = seq_raw > last
+        import pandas as pd
+
+        df = pd.DataFrame(np.vstack([Z, raw[ch].to_numpy()[later]]), columns=ch)
+        df.insert(0, "time", np.concatenate([a_time, raw["time"].to_numpy()[later]]))
+        return df
+
     def raw_table(self, home, wearer):
         """The wearer's accepted raw samples as a recording table (time, channels), seq
         order; bit-identical to the samples received."""
