@@ -227,31 +227,111 @@ def test_the_command_line_flags_a_time_jump_and_an_impossible_reading(tmp_path):
 
 
 # ---- the streamed product path ----------------------------------------------------------
-@pytest.mark.parametrize("mode", ["online", "lagged"])
-def test_the_stream_gives_exactly_what_estimate_gives(mode):
-    """Sample by sample, with a gap, a saturated and an impossible reading and a frozen
-    channel: the same answers and flags, bit for bit, as the whole recording's."""
-    from limbkin.api import stream
+HEALTH_FIELDS = ("diverged", "degenerate", "floored", "jump", "restart", "saturated", "rejected")
 
+
+def _faulty_recording():
+    """A gap (restart at 400), a short gap that is bridged (at 500), a clipped, an impossible
+    and a frozen channel, and a stretch of a missing channel."""
     t, Z, _ = _recording(14.0, seed=5)
     t = t.copy()
     t[400:] += 50.0
+    t[500:] += 2.0
     Z[50, 0] = 8 * G
     Z[60, 1] = 1e308
     Z[200:320, 3] = Z[200, 3]
-    kw = dict(method="c-ekf" if mode == "online" else None)
+    Z[100:130, 2] = np.nan
+    return t, Z
+
+
+def _assert_same_answers(answers, whole, t):
+    """Each streamed answer equals the whole recording's row, bit for bit."""
+    assert [a.estimate.time for a in answers] == t.tolist()
+    np.testing.assert_array_equal(np.array([a.estimate.mean for a in answers]), whole.mean)
+    np.testing.assert_array_equal(np.array([a.estimate.cov for a in answers]), whole.cov)
+    np.testing.assert_array_equal(np.array([a.flags for a in answers]), whole.health.flags)
+    np.testing.assert_array_equal(np.array([a.nis for a in answers]), whole.health.nis)
+    for name in HEALTH_FIELDS:
+        np.testing.assert_array_equal(np.array([getattr(a, name) for a in answers]),
+                                      getattr(whole.health, name), err_msg=name)
+
+
+@pytest.mark.parametrize("mode, method", [("online", "c-ekf"), ("online", "c-erpf"), ("lagged", None)])
+def test_the_stream_gives_exactly_what_estimate_gives(mode, method):
+    """Sample by sample, with gaps, a saturated and an impossible reading, a frozen and a
+    missing channel: the same answers and health, bit for bit, as the whole recording's."""
+    from limbkin.api import stream
+
+    t, Z = _faulty_recording()
+    kw = dict(method=method, **({"n_particles": 500} if method == "c-erpf" else {}))
     whole = estimate(Recording(t, Z, I2A), mode, **kw)
     st = stream(I2A, mode, **kw)
     answers = []
     for k in range(len(t)):
         answers += st.push(Z[k], t[k])
     answers += st.flush()
-    assert [a.estimate.time for a in answers] == t.tolist()
-    np.testing.assert_array_equal(np.array([a.estimate.mean for a in answers]), whole.mean)
-    np.testing.assert_array_equal(np.array([a.estimate.cov for a in answers]), whole.cov)
-    np.testing.assert_array_equal(np.array([a.flags for a in answers]), whole.health.flags)
-    np.testing.assert_array_equal(np.array([a.nis for a in answers]), whole.health.nis)
-    assert whole.health.restart[400] and whole.health.saturated[50] and whole.health.rejected[60]
+    _assert_same_answers(answers, whole, t)
+    h = whole.health
+    assert np.flatnonzero(h.restart).tolist() == [400] and h.saturated[50] and h.rejected[60]
+    assert h.rejected[250] and np.all(h.flags[100:130] & FLAG_BITS["missing"])
+    assert np.flatnonzero(~np.isfinite(h.nis)).tolist() == [0, 400]
+
+
+class _TableFilter:
+    """An online 'method' that answers each time stamp from a table (whatever it is given):
+    answers that jump, collapse, lose their covariance or claim too narrow a band."""
+
+    def __init__(self, table):
+        self.table = table
+
+    def step(self, z, time):
+        from limbkin.estimators.results import Estimate
+
+        k = self.table["index"][time]
+        return Estimate(time, self.table["mean"][k].copy(), self.table["cov"][k].copy(),
+                        ess=self.table["ess"][k], n_missing=int(np.sum(~np.isfinite(z))),
+                        collapsed=bool(self.table["collapsed"][k]))
+
+
+def test_every_health_check_streams_exactly_as_the_whole_recording():
+    """The jump limit, the floor, a non-finite covariance, divergence, degenerate and
+    collapsed answers, on a recording with gaps and faulty channels: GuardedStream and
+    guarded_estimate (the batch path, limbkin.estimate's) give the same answers bit for bit."""
+    from limbkin.health import GuardedStream, guarded_estimate
+
+    t, Z = _faulty_recording()
+    T = len(t)
+    _, _, truth = _recording(14.0, seed=5)
+    rng = np.random.default_rng(1)
+    P = np.diag([1e-3, 1e-2, 1.0, 1e-3, 1e-2, 1.0])
+    mean = truth + rng.multivariate_normal(np.zeros(6), P, T)
+    mean[:, [0, 3]] = kin.wrap_angle(mean[:, [0, 3]])
+    cov = np.tile(P, (T, 1, 1))
+    mean[150:180, 0] += 2.0                # jumps away and back: limited
+    mean[405, 3] += 1.5                    # right after the restart: limited, not across it
+    cov[220:230] = 0.0                     # collapsed bands: floored
+    cov[240, 1, 1] = np.nan                # a lost covariance
+    cov[250:330] /= 1e4                    # overconfident: diverged
+    mean[250:330, 0] += 0.05
+    ess = np.full(T, 900.0)
+    ess[600:620] = 2.0
+    collapsed = np.zeros(T, bool)
+    collapsed[610] = True
+    table = {"index": {float(v): k for k, v in enumerate(t)}, "mean": mean, "cov": cov,
+             "ess": ess, "collapsed": collapsed}
+
+    def run(time, Zs, seed, x0):
+        f = _TableFilter(table)
+        return FilterResult.from_estimates("table", [f.step(z, float(u)) for u, z in zip(time, Zs)])
+
+    whole = guarded_estimate(run, I2A, t, Z)
+    st = GuardedStream(lambda seed, x0: _TableFilter(table), I2A, "online")
+    answers = [a for k in range(T) for a in st.push(Z[k], t[k])]
+    _assert_same_answers(answers, whole, t)
+    h = whole.health
+    assert h.jump[150] and h.jump[405] and not h.jump[400]
+    assert h.floored[220:230].all() and h.floored[240] and h.diverged[260:330].any()
+    assert h.degenerate[600:620].all() and h.flags[610] & FLAG_BITS["collapsed"]
 
 
 def test_the_sensor_range_and_gap_limit_are_command_line_options(tmp_path, capsys):

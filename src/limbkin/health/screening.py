@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..errors import InputError
 from ..model.limb import LimbModel
@@ -80,13 +81,67 @@ class Screened:
     segments: tuple
 
 
-def _value_flags(Z, ranges, s: ScreenSettings):
-    """(saturated, impossible) boolean (T, m) masks of the finite values of Z."""
-    a = np.abs(Z)
-    with np.errstate(invalid="ignore"):
-        impossible = a > s.impossible_factor * ranges
-        saturated = (a >= (1.0 - s.margin) * ranges) & ~impossible
-    return saturated, impossible
+@njit(cache=True, nogil=True)
+def screen_rows(time, Z, par, clock, value, start, count, Zu, out):
+    """The screening of consecutive samples (module doc) in compiled code, sample by sample,
+    carrying ``clock`` = (a sample seen 0/1, its time) and each channel's current run of
+    equal values (``value``, ``start`` time, ``count``) in place from call to call, so that
+    any split of a stream into calls gives the same rows.  ``par``: each channel's
+    saturated threshold (m), its impossible one (m), then max_gap_s, stuck_s, stuck_min.
+    Written per sample i: ``Zu[i]`` (unused channels NaN) and ``out[:, i]`` = (saturated
+    channels, rejected channels, cut (a gap, or the stream's start) 0/1, restart (a gap) 0/1)."""
+    n, m = Z.shape
+    sat_at = par[:m]
+    imp_at = par[m:2 * m]
+    max_gap, stuck_s, stuck_min = par[2 * m], par[2 * m + 1], par[2 * m + 2]
+    imp = np.zeros(m, np.bool_)
+    clip = np.zeros(m, np.bool_)
+    long_run = np.zeros(m, np.bool_)
+    stuck = np.zeros(m, np.bool_)
+    top = np.empty(m)
+    for i in range(n):
+        t = time[i]
+        seen = clock[0] != 0.0
+        before = clock[1] if seen else np.nan
+        c = not (t - before <= max_gap)
+        out[2, i] = c
+        out[3, i] = c and seen                        # a start, not a restart
+        any_long = False
+        for k in range(m):
+            z = Z[i, k]
+            a = abs(z)
+            imp[k] = a > imp_at[k]
+            clip[k] = a >= sat_at[k] and not imp[k]
+            new = not (z == value[k]) or c                # NaN never equals: always new
+            if new:
+                start[k] = t
+                count[k] = 1
+            else:
+                count[k] += 1
+            value[k] = z
+            long_run[k] = not new and count[k] >= stuck_min and t - start[k] >= stuck_s
+            any_long = any_long or long_run[k]
+            stuck[k] = False
+        if any_long:
+            # stuck only if another channel changed (began a new run) after this one began
+            top[:] = start
+            top.sort()
+            best = top[m - 1] if m > 1 else -np.inf
+            second = top[m - 2] if m > 1 else -np.inf
+            for k in range(m):
+                other = second if start[k] == best else best
+                stuck[k] = long_run[k] and other > start[k]
+        ns = 0
+        nr = 0
+        for k in range(m):
+            bad = imp[k] or stuck[k]
+            ns += clip[k]
+            nr += bad
+            Zu[i, k] = np.nan if bad or clip[k] else Z[i, k]
+        out[0, i] = ns
+        out[1, i] = nr
+        clock[0] = 1.0
+        clock[1] = t
 
 
 class StreamScreen:
@@ -96,54 +151,65 @@ class StreamScreen:
     :class:`Screened` rows; ``restart`` is True at a sample that follows a gap longer
     than ``max_gap_s``.  Each channel's current run of
     equal values (its value, start time and length) is carried from batch to batch, so
-    any split of a stream into batches gives the same flags."""
+    any split of a stream into batches gives the same flags.  :meth:`push_one` is the same
+    for one sample (the streamed product path's), without the :class:`Screened`."""
 
     def __init__(self, model: LimbModel, settings: ScreenSettings | None = None):
         self.settings = (settings or ScreenSettings()).check()
         self.ranges = channel_ranges(model, self.settings)
         m = len(self.ranges)
-        self._last_time = None
+        self._clock = np.zeros(2)                 # (a sample seen, its time)
         self._value = np.full(m, np.nan)
         self._start = np.full(m, -np.inf)
         self._count = np.zeros(m, np.int64)
+        self._setup()
+
+    def _setup(self):
+        """The thresholds and the one-sample buffers (not part of the state: rebuilt when
+        a pickled screen is loaded)."""
+        s, m = self.settings, len(self.ranges)
+        self._par = np.concatenate([(1.0 - s.margin) * self.ranges, s.impossible_factor * self.ranges,
+                                    [s.max_gap_s, s.stuck_s, s.stuck_min]])
+        self._t1 = np.zeros(1)
+        self._z1 = np.zeros((1, m))
+        self._out1 = np.zeros((4, 1), np.int64)
+
+    def __getstate__(self):
+        keep = ("settings", "ranges", "_clock", "_value", "_start", "_count")
+        return {k: self.__dict__[k] for k in keep}
+
+    def __setstate__(self, state):
+        if "_clock" not in state:                 # a checkpoint of the earlier screen
+            last = state.pop("_last_time")
+            state["_clock"] = np.array([0.0, 0.0] if last is None else [1.0, last])
+        self.__dict__.update(state)
+        self._setup()
 
     def push(self, time, Z) -> Screened:
-        s = self.settings
-        time = np.asarray(time, float).reshape(-1)
+        time = np.ascontiguousarray(time, float).reshape(-1)
         n = len(time)
-        Z = np.array(Z, float).reshape(n, len(self.ranges))
-        sat, imp = _value_flags(Z, self.ranges, s)
-        before = np.concatenate([[np.nan if self._last_time is None else self._last_time], time[:-1]])
-        cut = ~(time - before <= s.max_gap_s)              # a gap (or the stream's start)
-        restart = cut.copy()
-        if self._last_time is None and n:
-            restart[0] = False                              # a start, not a restart
-        prev = np.vstack([self._value[None, :], Z[:-1]])
-        new = ~(Z == prev) | cut[:, None]               # NaN never equals: always new
-        idx = np.arange(n)[:, None]
-        si = np.maximum.accumulate(np.where(new, idx, -1), axis=0)
-        carried = si < 0
-        start = np.where(carried, self._start[None, :], time[np.maximum(si, 0)])
-        count = np.where(carried, self._count[None, :] + idx + 1, idx - si + 1)
-        long_run = ~new & (count >= s.stuck_min) & (time[:, None] - start >= s.stuck_s)
-        stuck = np.zeros_like(long_run)
-        if long_run.any():
-            # stuck only if another channel changed (began a new run) after this one began
-            top = np.sort(start, axis=1)
-            m = start.shape[1]
-            best = top[:, -1:] if m > 1 else np.full((n, 1), -np.inf)
-            second = top[:, -2:-1] if m > 1 else np.full((n, 1), -np.inf)
-            other_latest = np.where(start == best, second, best)
-            stuck = long_run & (other_latest > start)
-        if n:
-            self._last_time = float(time[-1])
-            self._value, self._start, self._count = Z[-1].copy(), start[-1].copy(), count[-1].copy()
-        rejected = imp | stuck
-        Zu = np.where(sat | rejected, np.nan, Z)
+        Z = np.array(Z, float, order="C").reshape(n, len(self.ranges))
+        Zu = np.empty_like(Z)
+        out = np.zeros((4, n), np.int64)
+        screen_rows(time, Z, self._par, self._clock, self._value, self._start, self._count, Zu, out)
+        cut = out[2] != 0
         cuts = [0] + [int(i) for i in np.flatnonzero(cut) if i > 0] + [n]
         segs = tuple(slice(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a)
-        return Screened(Zu, sat.sum(1).astype(np.int64), rejected.sum(1).astype(np.int64),
-                        restart, segs)
+        return Screened(Zu, out[0], out[1], out[3] != 0, segs)
+
+    def push_one(self, time: float, z):
+        """One sample (time, z (m,)): (z with its unused channels NaN, a new (1, m) array;
+        restart, saturated count, rejected count), as :meth:`push` of that sample."""
+        z = np.asarray(z, float)
+        if z.shape != self._z1.shape[1:]:
+            z = z.reshape(self._z1.shape[1])
+        self._t1[0] = time
+        self._z1[0] = z
+        zu = np.empty_like(self._z1)
+        o = self._out1
+        screen_rows(self._t1, self._z1, self._par, self._clock, self._value, self._start,
+                    self._count, zu, o)
+        return zu, bool(o[3, 0]), int(o[0, 0]), int(o[1, 0])
 
 
 def screen(model: LimbModel, time, Z, settings: ScreenSettings | None = None) -> Screened:

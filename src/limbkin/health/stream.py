@@ -11,6 +11,7 @@ reported answer (jump limit, NIS prediction) and the last ``nis_window - 1`` NIS
 """
 from __future__ import annotations
 
+import math
 import pickle
 from collections import deque
 from typing import NamedTuple
@@ -18,12 +19,15 @@ from typing import NamedTuple
 import numpy as np
 
 from ..estimators.results import Estimate
-from .monitor import (FLAG_BITS, HealthSettings, chi2_limit, floor_cov, limit_jumps_inplace,
-                      step_limits, step_nis)
+from .monitor import FLAG_BITS, Checker, HealthSettings, chi2_limit
 from .screening import ScreenSettings, StreamScreen
 
 #: seed offset between the segments of a recording cut at gaps
 SEGMENT_SEED_STRIDE = 10007
+
+(_MISSING, _SATURATED, _REJECTED, _RESTART, _DEGENERATE, _DIVERGED, _COLLAPSED, _FLOORED,
+ _JUMP) = (FLAG_BITS[k] for k in ("missing", "saturated", "rejected", "restart", "degenerate",
+                                  "diverged", "collapsed", "floored", "jump"))
 
 
 class Answer(NamedTuple):
@@ -55,28 +59,47 @@ class GuardedStream:
         self.settings = health or HealthSettings()
         self.segment = -1
         self.est = None
-        self._pending = deque()        # (time, z used, restart, saturated, rejected) awaiting answers
-        self._prev = None              # previous reported (time, mean, cov)
-        self._terms = deque(maxlen=self.settings.nis_window - 1)   # (nis, dof) of the window
-        self._lim = step_limits(model)
+        self._pending = deque()        # (time, z used (1, m), restart, saturated, rejected) awaiting answers
+        self._checker = Checker(model, self.settings)   # the previous answer, the window's terms
+        self._buffers()
+
+    def _buffers(self):
+        """One row of inputs and outputs for the compiled checks (reused at each answer)."""
+        self._t1 = np.zeros(1)
+        self._r1 = np.zeros(1, np.bool_)
+        self._out1 = np.zeros((1, 6))
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if "_checker" not in state:   # a checkpoint of the earlier stream: carry its window over
+            self._checker = ch = Checker(self.model, self.settings)
+            prev, terms = state.get("_prev"), list(state.get("_terms", ()))
+            if prev is not None:
+                ch.state[0, :2] = 1.0, prev[0]
+                ch.state[1], ch.state[2:8] = prev[1], prev[2]
+            ch.state[0, 2] = len(terms)
+            for k, (v, d) in enumerate(terms):
+                ch.ring[:, k] = v, d
+            for k in ("_prev", "_terms", "_lim"):
+                self.__dict__.pop(k, None)
+            self._pending = deque((t, np.reshape(z, (1, -1)), *rest) for t, z, *rest in self._pending)
+            self._buffers()
 
     def push(self, z, time: float) -> list[Answer]:
         """Add one sample; returns the answers that became final (oldest first)."""
-        sc = self.screen.push(np.array([time], float), np.asarray(z, float).reshape(1, -1))
-        zu = sc.Z[0]
+        t = float(time)
+        zu, restart, sat, rej = self.screen.push_one(t, z)
         out = []
-        if self.est is None or sc.restart[0]:
+        if self.est is None or restart:
             out += self._finish_segment()
             self.segment += 1
             self.est = self.make(self.seed + SEGMENT_SEED_STRIDE * self.segment,
                                  self.x0 if self.segment == 0 else None)
-        self._pending.append((float(time), zu, bool(sc.restart[0]), int(sc.saturated[0]),
-                              int(sc.rejected[0])))
+        self._pending.append((t, zu, restart, sat, rej))
         if self.kind == "online":
-            raw = [self.est.step(zu, float(time))]
-        else:
-            raw = self.est.push(zu, float(time))
-        return out + [self._check(e) for e in raw]
+            out.append(self._check(self.est.step(zu[0], t)))
+            return out
+        return out + [self._check(e) for e in self.est.push(zu[0], t)]
 
     def flush(self) -> list[Answer]:
         """Answer every sample still waiting (the end of the stream)."""
@@ -104,47 +127,31 @@ class GuardedStream:
         return [self._check(e) for e in self.est.flush()]
 
     def _check(self, e: Estimate) -> Answer:
+        """The answer ``e`` through the compiled checks of :func:`~limbkin.health.assess`
+        (one row of ``check_rows``, its state carried in the checker), with its flags."""
         t, z, restart, sat, rej = self._pending.popleft()
         s = self.settings
         mean = np.array(e.mean, float).reshape(1, 6)
         cov = np.array(e.cov, float).reshape(1, 6, 6)
-        jumped = np.zeros(1, np.bool_)
-        if self._prev is not None and not restart:
-            pt, pm, pc = self._prev
-            m2, c2 = np.vstack([pm[None], mean]), np.concatenate([pc[None], cov])
-            j2 = np.zeros(2, np.bool_)
-            limit_jumps_inplace(np.array([pt, t]), m2, c2, np.zeros(2, np.bool_), self._lim, j2)
-            mean, cov, jumped = m2[1:], c2[1:], j2[1:]
-        cov, floored = floor_cov(cov, s.floor_var)
-        if restart:
-            self._terms.clear()
-        if self._prev is None or restart:
-            n, m = 0.0, 0
+        self._t1[0] = t
+        self._r1[0] = restart
+        o = self._out1
+        self._checker.rows(self._t1, z, mean, cov, self._r1, o)
+        jumped, floored = bool(o[0, 0]), bool(o[0, 1])
+        nis_sum, dof = float(o[0, 4]), float(o[0, 5])
+        if dof > 0:
+            nis = nis_sum / max(dof, 1.0)
+            diverged = nis_sum > chi2_limit(s.quantile, max(dof, 1.0))
         else:
-            pt, pm, pc = self._prev
-            nn, mm = step_nis(self.model, np.array([pt, t]), np.vstack([np.full_like(z, np.nan), z]),
-                              np.vstack([pm[None], mean]), np.concatenate([pc[None], cov]))
-            n, m = float(nn[1]), int(mm[1])
-        n = n if np.isfinite(n) else 1e300
-        w = s.nis_window
-        vals = np.array([v for v, _ in self._terms] + [n])
-        dofs = np.array([d for _, d in self._terms] + [float(m)])
-        pad = np.zeros(w - len(vals))
-        nis_sum = np.lib.stride_tricks.sliding_window_view(np.concatenate([pad, vals]), w).sum(axis=1)[-1]
-        dof = np.lib.stride_tricks.sliding_window_view(np.concatenate([pad, dofs]), w).sum(axis=1)[-1]
-        self._terms.append((n, float(m)))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            nis = nis_sum / max(dof, 1) if dof > 0 else np.nan
-            limit = chi2_limit(s.quantile, float(max(dof, 1))) if dof > 0 else np.inf
-        diverged = bool(dof > 0 and nis_sum > limit)
-        degenerate = bool(np.isfinite(e.ess) and e.ess < s.degenerate_ess)
-        bits = {"missing": e.n_missing > 0, "saturated": sat > 0, "rejected": rej > 0,
-                "restart": restart, "degenerate": degenerate, "diverged": diverged,
-                "collapsed": bool(e.collapsed), "floored": bool(floored[0]), "jump": bool(jumped[0])}
-        flags = sum(FLAG_BITS[k] for k, on in bits.items() if on)
-        self._prev = (t, mean[0], cov[0])
+            nis, diverged = math.nan, False
+        ess = float(e.ess)
+        degenerate = math.isfinite(ess) and ess < s.degenerate_ess
+        flags = ((_MISSING if e.n_missing > 0 else 0) | (_SATURATED if sat > 0 else 0)
+                 | (_REJECTED if rej > 0 else 0) | (_RESTART if restart else 0)
+                 | (_DEGENERATE if degenerate else 0) | (_DIVERGED if diverged else 0)
+                 | (_COLLAPSED if e.collapsed else 0) | (_FLOORED if floored else 0)
+                 | (_JUMP if jumped else 0))
         est = Estimate(e.time, mean[0], cov[0], ess=e.ess, resampled=e.resampled, loglik=e.loglik,
                        n_missing=e.n_missing, collapsed=e.collapsed, regime_probs=e.regime_probs,
                        minor_mode=e.minor_mode)
-        return Answer(est, float(nis), int(flags), restart, sat, rej, diverged, degenerate,
-                      bool(floored[0]), bool(jumped[0]))
+        return Answer(est, nis, flags, restart, sat, rej, diverged, degenerate, floored, jumped)
