@@ -3,7 +3,7 @@
 Command groups live in their own modules: :mod:`.estimate` (estimate, batch, methods),
 :mod:`.data` (convert, merge, reference, calibrate, export), :mod:`.study` (simulate,
 evaluate, plot, reproduce, diagram, demo), :mod:`.service` (serve, replay, store),
-:mod:`.summary` (summarize) and :mod:`.report` (report).  Every user mistake is reported as
+:mod:`.summary` (summarize, features) and :mod:`.report` (report).  Every user mistake is reported as
 one line ``limbkin: error: ...`` with exit status 2.
 """
 from __future__ import annotations

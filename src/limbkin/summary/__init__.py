@@ -7,7 +7,8 @@ both arms instrumented (wearers ``<person>-L`` and ``<person>-R``), the use and 
 ratios; each from the confident samples only and with its standard deviation over
 trajectories drawn from the estimate's bands.  :mod:`.metrics` defines the metrics,
 :mod:`.bands` the draws, :mod:`.daily` the table; docs/summaries.md documents each metric
-with its source.
+with its source.  :mod:`.features` gives the same folder's per-window activity features
+(``limbkin features``, docs/features.md).
 """
 from .daily import summarize, write
 from .metrics import METRICS, SummarySettings, sparc
