@@ -10,7 +10,9 @@ calibration against the reference leaves the smallest residual is used, the in-p
 distance and L come from :func:`limbkin.calibration.calibrate_with_reference`, and the two
 systems (no common clock; 7.98 s and 7.23 s long) are aligned by the offset that
 calibration finds (searched within +-1.5 s).  Configurations: IA (forearm accelerometer) and
-DA (upper arm + forearm).  What limits it: the shoulder is not fixed (the walker's trunk
+DA (upper arm + forearm).  Methods: the paper's filters run raw, and the distal-only
+recommendations under ``human-adl`` (and the ``human`` parts they replaced) through
+:func:`limbkin.estimate`, each started from the prior, with their fitted sd factors.  What limits it: the shoulder is not fixed (the walker's trunk
 accelerates the whole arm, which the model attributes to the joints), the arm moves out of
 one plane, and the recording is short (7 s).
 """
@@ -31,7 +33,9 @@ from experiments.common import markdown_header  # noqa: E402
 from limbkin.cli.common import positive_int
 from limbkin.calibration import apply_tilts, calibrate_with_reference, reference_at
 from limbkin.errors import InputError
+from limbkin.api import Recording, estimate
 from limbkin.estimators import PARTICLE_METHODS, filter, make_filter
+from limbkin.registry import METHODS as REGISTRY
 from limbkin.io.raw import G0
 from limbkin.metrics import evaluate
 from limbkin.model import LimbModel, Sensor
@@ -98,13 +102,24 @@ def run(folder, particles=3000, methods=("ekf", "c-ekf", "erpf", "c-erpf"), seed
         cm = replace(cal.model, name=model.name)
         out[cfg] = {"calibration": cal.report()}
         for meth in methods:
-            n = particles if meth in PARTICLE_METHODS else None
-            res = filter(make_filter(meth, cm, n_particles=n, seed=seed), grid, Z)
+            name, _, transition = meth.partition("+")
+            if transition:      # a recommended method: the product path, health checks included
+                res = estimate(Recording(grid, Z, cm), REGISTRY[name].kind, method=name,
+                               transition=transition, seed=seed)
+            else:
+                n = particles if meth in PARTICLE_METHODS else None
+                res = filter(make_filter(meth, cm, n_particles=n, seed=seed), grid, Z)
             out[cfg][meth] = {"scores": evaluate(res.mean, X, res.sd), "result": res, "truth": X}
     return out
 
 
-CONFIGS, METHODS = ("IA", "DA"), ("ekf", "c-ekf", "erpf", "c-erpf")
+#: the paper's filters, run raw; and the distal-only recommendations (``human-adl``, fitted on
+#: people) beside the ``human`` ones they replaced, through :func:`limbkin.estimate`
+PAPER_METHODS = ("ekf", "c-ekf", "erpf", "c-erpf")
+RECOMMENDED = ("map-smoother+human-adl", "lag-smoother+human-adl", "refit-pool+human-adl-reverting",
+               "map-smoother+human", "lag-smoother+human", "refit-pool+human-reverting")
+CONFIGS, METHODS = ("IA", "DA"), PAPER_METHODS + RECOMMENDED
+W = max(map(len, METHODS)) + 1      # the method column of the printed table
 
 
 def format_results(r, particles) -> str:
@@ -112,12 +127,12 @@ def format_results(r, particles) -> str:
     lines = [f"walking person (pp003, obstacleHigh), right arm, {particles} particles: normalised error",
              "accelerometer axes chosen: " + ", ".join(f"{k} {v['axes']} (residual {v['rms']:.2f} m/s^2)"
                                                        for k, v in r["axes"].items()),
-             f"{'config':<7}{'method':<8}" + "".join(f"{c:>10}" for c in STATE_NAMES)
+             f"{'config':<7}{'method':<{W}}" + "".join(f"{c:>10}" for c in STATE_NAMES)
              + f"{'cover1 φ1':>11}{'cover1 φ2':>11}"]
     for cfg in CONFIGS:
         for meth in METHODS:
             s = r[cfg][meth]["scores"]
-            lines.append(f"{cfg:<7}{meth:<8}" + "".join(f"{s['score'][c]:>10.3f}" for c in STATE_NAMES)
+            lines.append(f"{cfg:<7}{meth:<{W}}" + "".join(f"{s['score'][c]:>10.3f}" for c in STATE_NAMES)
                          + f"{s['cover1']['phi1']:>11.2f}{s['cover1']['phi2']:>11.2f}")
     for cfg in CONFIGS:
         lines.append(f"[{cfg}] " + r[cfg]["calibration"].replace("\n", "\n      "))
@@ -152,7 +167,7 @@ def main(argv=None) -> int:
                     "participant pp003 walking over obstacles (Warmerdam et al., Sensors 2021; BIDS "
                     "motion): marker reference, accelerometer axes and geometry by calibration, "
                     "systems aligned by the calibration's offset; IA and DA with EKF, C-EKF, ERPF "
-                    "and C-ERPF.")
+                    "and C-ERPF, and the recommended methods under human-adl and human.")
     p.add_argument("--data", default="../shared/data/warmerdam_pp003", help="the BIDS folder")
     p.add_argument("--particles", type=positive_int, default=3000)
     p.add_argument("--plot", help="write the IA C-ERPF estimate against the reference to this image")
