@@ -18,7 +18,9 @@ distribution of S^i.
 ``HUMAN`` is a 3-regime model (hold, slow, moving) fitted by :func:`limbkin.model.fit_regimes`
 to simulated protocol, reaching and sinusoidal training motion, never the evaluation runs.
 ``HUMAN_REVERTING`` is the same noise on the velocity-reverting transition (kappa = 10 / s^2,
-:func:`~limbkin.model.transition.link_transition`).  The estimators' fitted sd factors for
+:func:`~limbkin.model.transition.link_transition`).  ``human-adl`` (and its reverting form)
+is the same 3-regime model fitted on real human arm motion, kept as data in
+``human_adl.toml`` (written by ``experiments/human_adl.py``, loaded into :data:`BUILTIN`).  The estimators' fitted sd factors for
 these models are data kept apart from them (:mod:`limbkin.calibration.sd_factors`).
 
 See docs/methods.md ("`human`: hold / slow / moving regimes") for how the estimators use them
