@@ -394,42 +394,44 @@ class Store:
         readings where they came (empty where the service carried a missing seq, or a
         reading whose time did not follow its predecessor's), then the samples received
         but not answered yet.  ``limbkin estimate`` on it gives the service's answers."""
-        raw = self.raw_table(home, wearer)
-        wid = self._wid(home, wearer, create=False)
-        seq_raw, _ = self._read(wid, "1", ())
+        wid, ch, seq_raw, A = self._raw(home, wearer)
         ans = self.db.execute("SELECT seq, time FROM answers WHERE wid=? ORDER BY seq", (wid,)).fetchall()
         a_seq = np.array([r[0] for r in ans], np.int64)
         a_time = np.array([r[1] for r in ans], float)
-        ch = list(raw.columns[1:])
         Z = np.full((len(a_seq), len(ch)), np.nan)
         at = np.searchsorted(seq_raw, a_seq)
         hit = (at < len(seq_raw)) & (seq_raw[np.minimum(at, len(seq_raw) - 1)] == a_seq) if len(seq_raw) else \
             np.zeros(len(a_seq), bool)
         src = at[hit]
-        same = raw["time"].to_numpy()[src] == a_time[hit]
-        rows = np.flatnonzero(hit)[same]
-        Z[rows] = raw[ch].to_numpy()[src[same]]
+        same = A[src, 0] == a_time[hit]
+        Z[np.flatnonzero(hit)[same]] = A[src[same], 1:]
         last = a_seq[-1] if len(a_seq) else np.iinfo(np.int64).min
         later = seq_raw > last
-        import pandas as pd
-
-        df = pd.DataFrame(np.vstack([Z, raw[ch].to_numpy()[later]]), columns=ch)
-        df.insert(0, "time", np.concatenate([a_time, raw["time"].to_numpy()[later]]))
-        return df
+        return _recording_frame(ch, np.concatenate([a_time, A[later, 0]]), np.vstack([Z, A[later, 1:]]))
 
     def raw_table(self, home, wearer):
         """The wearer's accepted raw samples as a recording table (time, channels), seq
         order; bit-identical to the samples received."""
-        import pandas as pd
+        _, ch, _, A = self._raw(home, wearer)
+        return _recording_frame(ch, A[:, 0], A[:, 1:])
 
+    def _raw(self, home, wearer):
+        """(wid, channels, seq (n,), A (n, 1 + m): time and readings) of every stored raw
+        sample of the wearer, decoded once; an InputError naming the store if there are none."""
         wid = self._wid(home, wearer, create=False)
         meta = None if wid is None else self.db.execute("SELECT channels FROM wearers WHERE wid=?",
                                                         (wid,)).fetchone()
         if meta is None or meta[0] is None:
             raise InputError(f"{self.folder}: no raw samples for home '{home}', wearer '{wearer}'")
         ch = meta[0].split(",")
-        _, A = self._read(wid, "1", ())
-        A = np.zeros((0, 1 + len(ch))) if A is None else A
-        df = pd.DataFrame(A[:, 1:], columns=ch)
-        df.insert(0, "time", A[:, 0])
-        return df
+        seq, A = self._read(wid, "1", ())
+        return wid, ch, seq, (np.zeros((0, 1 + len(ch))) if A is None else A)
+
+
+def _recording_frame(channels, time, Z):
+    """A recording table (pandas DataFrame): ``time`` then one column per channel."""
+    import pandas as pd
+
+    df = pd.DataFrame(Z, columns=list(channels))
+    df.insert(0, "time", time)
+    return df
