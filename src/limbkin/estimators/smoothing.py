@@ -46,7 +46,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..model import kinematics as kin
+from ..model import exact, kinematics as kin
 from ..model.limb import LimbModel
 from .gaussian import sandwich
 
@@ -148,6 +148,7 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
         mp[t] = x
         Pp[t] = P
         for r in range(m + 6):
+            c = r - m                  # >= 0: a direct pseudo-observation of component c
             if r < m:
                 y = Y[t, r]
                 if not np.isfinite(y):
@@ -156,26 +157,30 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
                     h[i] = H[t, r, i]
                 var = rv[r]
             else:
-                var = cv[t, r - m]
+                var = cv[t, c]
                 if not np.isfinite(var):
                     continue
-                y = C[t, r - m]
-                for i in range(6):
-                    h[i] = 0.0
-                h[r - m] = 1.0
+                y = C[t, c]
             s = var
             e = y
-            for i in range(6):
-                v = 0.0
-                w = 0.0
-                for j in range(6):
-                    v += P[i, j] * h[j]
-                    w += h[j] * P[j, i]
-                Ph[i] = v
-                hP[i] = w
-            for i in range(6):
-                s += h[i] * Ph[i]
-                e -= h[i] * x[i]
+            if r < m:
+                for i in range(6):
+                    v = 0.0
+                    w = 0.0
+                    for j in range(6):
+                        v += P[i, j] * h[j]
+                        w += h[j] * P[j, i]
+                    Ph[i] = v
+                    hP[i] = w
+                for i in range(6):
+                    s += h[i] * Ph[i]
+                    e -= h[i] * x[i]
+            else:                      # h = e_c: the same sums without their zero terms
+                for i in range(6):
+                    Ph[i] = P[i, c]
+                    hP[i] = P[c, i]
+                s += Ph[c]
+                e -= x[c]
             for i in range(6):
                 k[i] = Ph[i] / s
                 x[i] += k[i] * e
@@ -183,7 +188,11 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
             for i in range(6):
                 for j in range(6):
                     M[i, j] = P[i, j] - k[i] * hP[j]
-            _matvec(M, h, Mh)
+            if r < m:
+                _matvec(M, h, Mh)
+            else:
+                for i in range(6):
+                    Mh[i] = M[i, c]
             for i in range(6):
                 for j in range(6):
                     P[i, j] = M[i, j] - Mh[i] * k[j] + var * k[i] * k[j]
@@ -222,6 +231,56 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
     return ll
 
 
+def linearised(model: LimbModel, X):
+    """h and its Jacobian along a trajectory X (T, 6): (hv (T, m), H (T, m, 6)), as
+    :meth:`LimbModel.h` and :meth:`LimbModel.jacobian` give them, in compiled code
+    (:func:`limbkin.model.exact.observe_rows`)."""
+    X = np.ascontiguousarray(X, float)
+    kind, seg, dist = model.sensor_table()
+    m = len(kind) * 2 - int(np.sum(kind == 1))
+    hv, H = np.empty((len(X), m)), np.empty((len(X), m, 6))
+    exact.observe_rows(X, kind, seg, dist, float(model.upper_length), float(model.gravity), hv, H)
+    return hv, H
+
+
+def _state_terms(model: LimbModel):
+    """(mu (6,), precision (6,)) of the model's posture prior; zero precision without one."""
+    return model.posture.state_terms() if model.posture is not None else (np.zeros(6), np.zeros(6))
+
+
+@njit(cache=True)
+def _pseudo_observations(xbar, lo, hi, damping, mu, prec, C, cv):
+    """The direct pseudo-observations of the state at a linearisation point ``xbar`` (T, 6)
+    (see :func:`rts_smooth`): writes their values C (T, 6) and variances cv (T, 6), inf
+    where a component has none.  A component outside [lo, hi] is observed at its bound with
+    variance ``BOUND_VARIANCE``; with ``damping`` > 0 every component is also observed at
+    xbar with variance 1 / damping, and where ``prec`` > 0 at the posture mean ``mu``
+    (wrapped to within pi of xbar) with variance 1 / prec.  Several enter as one, their
+    precision-weighted mean."""
+    combine = damping > 0.0
+    for i in range(6):
+        combine = combine or prec[i] > 0.0
+    wb = 1.0 / BOUND_VARIANCE
+    for t in range(xbar.shape[0]):
+        for i in range(6):
+            x = xbar[t, i]
+            out = x < lo[i] or x > hi[i]
+            c = min(max(x, lo[i]), hi[i])
+            if not combine:
+                C[t, i] = c
+                cv[t, i] = BOUND_VARIANCE if out else np.inf
+                continue
+            acc, W = (wb * c, wb) if out else (0.0, 0.0)
+            if damping > 0.0:
+                acc += damping * x
+                W += damping
+            if prec[i] > 0.0:
+                acc += prec[i] * (x + exact.wrap(mu[i] - x))
+                W += prec[i]
+            C[t, i] = acc / W if W > 0.0 else x
+            cv[t, i] = 1.0 / W if W > 0.0 else np.inf
+
+
 def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.0, q=None,
                F=None):
     """RTS smoother of ``model`` linearised about ``xbar`` (T, 6) (exact for linear h).
@@ -230,30 +289,20 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
     ``damping`` > 0 adds the Levenberg-Marquardt pseudo-observations x_t = xbar_t of
     variance 1 / damping; components of xbar outside C add the bound penalty; a model's
     posture prior adds phi_t = mu (wrapped to within pi of xbar) of variance sd^2.  Several
-    pseudo-observations of one component enter as one, their precision-weighted mean.
+    pseudo-observations of one component enter as one, their precision-weighted mean
+    (:func:`_pseudo_observations`; h and its Jacobian by :func:`linearised`).
     ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand.
     """
-    time, Z = np.asarray(time, float), np.asarray(Z, float)
-    T = len(time)
+    time, Z = np.asarray(time, float), np.ascontiguousarray(Z, float)
+    T, m = Z.shape
     if xbar is None:
         xbar = np.tile(np.asarray(m0, float), (T, 1))
-    hb, H = model.h(xbar), model.jacobian(xbar)
+    xbar = np.ascontiguousarray(xbar, float)
+    hb, H = linearised(model, xbar)
     Y = Z - hb + np.einsum("tij,tj->ti", H, xbar)
-    lo, hi = model.lower_bound, model.upper_bound
-    C = np.clip(xbar, lo, hi)
-    cv = np.where((xbar < lo) | (xbar > hi), BOUND_VARIANCE, np.inf)
-    if damping > 0 or model.posture is not None:
-        # several pseudo-observations of one component: their precision-weighted combination
-        w_b = np.where(np.isfinite(cv), 1.0 / BOUND_VARIANCE, 0.0)
-        acc, W = w_b * C, w_b.copy()
-        if damping > 0:
-            acc, W = acc + damping * xbar, W + damping
-        if model.posture is not None:   # phi_t = mu, residual wrapped about xbar
-            mu, prec = model.posture.state_terms()
-            near = xbar + kin.wrap_angle(mu - xbar) * (prec > 0)
-            acc, W = acc + prec * near, W + prec
-        C = np.where(W > 0, acc / np.where(W > 0, W, 1.0), xbar)
-        cv = np.where(W > 0, 1.0 / np.where(W > 0, W, 1.0), np.inf)
+    C, cv = np.empty((T, 6)), np.empty((T, 6))
+    _pseudo_observations(xbar, model.lower_bound, model.upper_bound, float(damping),
+                         *_state_terms(model), C, cv)
     ms, Ps, mf = np.empty((T, 6)), np.empty((T, 6, 6)), np.empty((T, 6))
     Qd = np.broadcast_to(model.Q_diag if q is None else q, (T, 6)).copy()
     F = model.F_steps(time) if F is None else F
@@ -265,7 +314,7 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
 def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
     """The IEKS objective J (module docstring) of a trajectory X (T, 6)."""
     F = model.F_steps(time) if F is None else F
-    r = np.asarray(Z, float) - model.h(X)
+    r = np.asarray(Z, float) - linearised(model, X)[0]
     J = 0.5 * float(np.sum(np.where(np.isfinite(r), r, 0.0) ** 2 / model.R_diag))
     d = X[1:] - np.einsum("tij,tj->ti", F[1:], X[:-1])
     qd = model.Q_diag if q is None else np.broadcast_to(q, (len(X), 6))[1:]
