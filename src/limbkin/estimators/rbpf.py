@@ -60,7 +60,7 @@ from numba import njit
 
 from ..calibration.sd_factors import for_method as sd_factors_for
 from ..errors import InputError
-from ..model import kinematics as kin
+from ..model import exact, kinematics as kin
 from ..model.limb import LimbModel
 from ..registry import register
 from .base import OnlineFilter, filter
@@ -103,6 +103,77 @@ def _update_kernel(P, H, y, Rk, dm, ll):
     vv = np.empty(m)
     for p in range(n):
         ll[p] = joseph_update(P[p], H[p], y[p], Rk, dm[p], PHt, S, C, K, A, T, vv)
+
+
+@njit(cache=True, nogil=True)
+def _observe_update_kernel(m, P, z, ok, Rk, kind, seg, dist, L, g, lo, hi, ll):
+    """Per particle, the EKF update by the data: h and H at the particle's mean
+    (:func:`limbkin.model.exact.observe`), the innovation z - h over the channels ``ok``
+    (indices of the finite entries of z), the Joseph-form update of P[p]
+    (:func:`joseph_update`; ll[p] its log N(y; 0, S)), and the mean moved by K y, its angles
+    wrapped and projected into the box -- :meth:`RBPF._ekf_update`'s NumPy sequence, the
+    same operations on the same numbers."""
+    n = m.shape[0]
+    hv_len = 0
+    for s in range(kind.shape[0]):
+        hv_len += 1 if kind[s] == 1 else 2
+    mm = ok.shape[0]
+    hv = np.empty(hv_len)
+    Hf = np.empty((hv_len, 6))
+    Hk = np.empty((mm, 6))
+    y = np.empty(mm)
+    dm = np.empty(6)
+    PHt = np.empty((6, mm))
+    S = np.empty((mm, mm))
+    C = np.empty((mm, mm))
+    K = np.empty((6, mm))
+    A = np.empty((6, 6))
+    T = np.empty((6, 6))
+    vv = np.empty(mm)
+    for p in range(n):
+        exact.observe(m[p], kind, seg, dist, L, g, hv, Hf)
+        for r in range(mm):
+            y[r] = z[ok[r]] - hv[ok[r]]
+            for i in range(6):
+                Hk[r, i] = Hf[ok[r], i]
+        ll[p] = joseph_update(P[p], Hk, y, Rk, dm, PHt, S, C, K, A, T, vv)
+        _move_mean(m[p], dm, lo, hi)
+
+
+@njit(cache=True, nogil=True)
+def _posture_update_kernel(m, P, ang, mu, var, lo, hi, ll):
+    """Per particle, the EKF update by the posture prior's pseudo-observations
+    phi_k = mu_k (variances ``var``, residuals wrapped): :func:`_observe_update_kernel`'s
+    update with H picking the angles ``ang``."""
+    n = m.shape[0]
+    k = ang.shape[0]
+    H = np.zeros((k, 6))
+    for r in range(k):
+        H[r, ang[r]] = 1.0
+    y = np.empty(k)
+    dm = np.empty(6)
+    PHt = np.empty((6, k))
+    S = np.empty((k, k))
+    C = np.empty((k, k))
+    K = np.empty((6, k))
+    A = np.empty((6, 6))
+    T = np.empty((6, 6))
+    vv = np.empty(k)
+    for p in range(n):
+        for r in range(k):
+            y[r] = exact.wrap(mu[r] - m[p, ang[r]])
+        ll[p] = joseph_update(P[p], H, y, var, dm, PHt, S, C, K, A, T, vv)
+        _move_mean(m[p], dm, lo, hi)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _move_mean(x, dm, lo, hi):
+    """In place x <- project(wrap_state(x + dm)) (the NumPy path's order)."""
+    for i in range(6):
+        x[i] = x[i] + dm[i]
+    x[0] = exact.wrap(x[0])
+    x[3] = exact.wrap(x[3])
+    exact.project_into(x, lo, hi)
 
 
 def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scale,
@@ -229,13 +300,35 @@ class RBPF(OnlineFilter):
         ok = np.isfinite(z)
         ll = 0.0
         if ok.any():
-            H = md.jacobian(self.m)[:, ok]
-            ll = self._reweight(self._ekf_update(H, z[ok] - md.h(self.m)[:, ok], md.R_diag[ok]))
+            if self.backend == "numba":
+                ll = self._reweight(self._compiled_update(z, ok))
+            else:
+                H = md.jacobian(self.m)[:, ok]
+                ll = self._reweight(self._ekf_update(H, z[ok] - md.h(self.m)[:, ok], md.R_diag[ok]))
         if self._posture is not None:
             H, ang, mu, var = self._posture
-            lp = self._reweight(self._ekf_update(H, kin.wrap_angle(mu - self.m[:, ang]), var))
+            if self.backend == "numba":
+                lt = np.empty(self.N)
+                _posture_update_kernel(self.m, self.P, np.asarray(ang, np.int64), mu, var,
+                                       md.lower_bound, md.upper_bound, lt)
+                lp = self._reweight(lt)
+            else:
+                lp = self._reweight(self._ekf_update(H, kin.wrap_angle(mu - self.m[:, ang]), var))
             if lp == -np.inf:   # the prior's update failed for every particle: flag the sample
                 return -np.inf      # (collapsed), as when no particle explains z
+        return ll
+
+    def _compiled_update(self, z, ok):
+        """The update by the data of :meth:`_ekf_update`, h and H evaluated inside the
+        compiled loop (:func:`_observe_update_kernel`): m and P in place; returns the
+        log N(y_i; 0, S_i) (N,)."""
+        md = self.model
+        kind, seg, dist = md.sensor_table()
+        ll = np.empty(self.N)
+        self.m = np.ascontiguousarray(self.m)
+        _observe_update_kernel(self.m, self.P, np.asarray(z, float), np.flatnonzero(ok),
+                               md.R_diag[ok], kind, seg, dist, float(md.upper_length),
+                               float(md.gravity), md.lower_bound, md.upper_bound, ll)
         return ll
 
     def _ekf_update(self, H, y, Rk):

@@ -13,8 +13,27 @@ A model without regimes is one regime per link with the model's ``q``.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..model.limb import LimbModel
+
+
+@njit(cache=True, nogil=True)
+def _switch_link(r, u, cum, q, qd, col):
+    """One link of :meth:`RegimeSampler.switch`, in place: each particle's regime r[p]
+    becomes the number of entries of its switch-matrix row CDF ``cum[r[p]]`` at or below
+    u[p] (at most K - 1), and qd[p, col:col + 3] that regime's variances ``q``."""
+    K = cum.shape[1]
+    for p in range(r.shape[0]):
+        row = r[p]
+        n = 0
+        for k in range(K):
+            if u[p] >= cum[row, k]:
+                n += 1
+        n = min(n, K - 1)
+        r[p] = n
+        for j in range(3):
+            qd[p, col + j] = q[n, j]
 
 
 class RegimeSampler:
@@ -44,9 +63,8 @@ class RegimeSampler:
         particle's per-step variances (N, 6)."""
         qd = np.empty((R.shape[1], 6))
         for i in (0, 1):
-            cum = self.cum[i][R[i]]                       # (N, K) rows of the switch matrix
-            R[i] = np.minimum(np.sum(u[i][:, None] >= cum, axis=1), cum.shape[1] - 1)
-            qd[:, 3 * i:3 * i + 3] = self.q[i][R[i]]
+            _switch_link(R[i], np.ascontiguousarray(u[i]), self.cum[i],
+                         np.ascontiguousarray(self.q[i]), qd, 3 * i)
         return qd
 
     def probabilities(self, R, w) -> np.ndarray:
