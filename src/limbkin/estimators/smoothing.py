@@ -97,15 +97,16 @@ def _chol_solve_t(A, B, out, L, y):
 
 
 @njit(cache=True)
-def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
+def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out, with_cov):
     """Kalman filter + RTS smoother on a linear-Gaussian model with diagonal noises.
 
     F (T, 6, 6): F[t] maps x_{t-1} to x_t (F[0] unused); Qd (T, 6) the diagonal of the
     transition covariance of step t-1 -> t (Qd[0] unused); Y (T, m) observations
     (NaN = missing), H (T, m, 6), rv (m,) their variances; C (T, 6), cv (T, 6) direct
     pseudo-observations of the state (cv = inf: none).  Writes smoothed means ms (T, 6),
-    covariances Ps (T, 6, 6) and filtered means mf_out (T, 6); returns log p(Y) of the
-    observations Y (pseudo-observations excluded).
+    covariances Ps (T, 6, 6) (only when ``with_cov``: the backward means need the gains
+    but not Ps, so an IEKS iteration skips them) and filtered means mf_out (T, 6); returns
+    log p(Y) of the observations Y (pseudo-observations excluded).
 
     The module docstring's equations written out as loops over the 6 x 6 entries into
     preallocated work arrays: one scalar Joseph-form update per observed channel,
@@ -206,7 +207,8 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
         Pf[t] = P
         mf_out[t] = x
         ms[t] = x
-        Ps[t] = P
+        if with_cov:
+            Ps[t] = P
     G = np.empty((6, 6))
     D = np.empty((6, 6))
     L, yv = np.empty((6, 6)), np.empty(6)     # the Cholesky's scratch
@@ -221,6 +223,8 @@ def _rts_pass(F, Qd, Y, H, rv, C, cv, m0, P0, ms, Ps, mf_out):
         _matvec(G, dm, xn)
         for i in range(6):
             ms[t, i] = mf_out[t, i] + xn[i]
+        if not with_cov:
+            continue
         for i in range(6):
             for j in range(6):
                 D[i, j] = Ps[t + 1, i, j] - Pp[t + 1, i, j]
@@ -282,10 +286,11 @@ def _pseudo_observations(xbar, lo, hi, damping, mu, prec, C, cv):
 
 
 def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.0, q=None,
-               F=None):
+               F=None, covariances: bool = True):
     """RTS smoother of ``model`` linearised about ``xbar`` (T, 6) (exact for linear h).
 
-    Returns (means (T, 6), covariances (T, 6, 6), log p(Z) of the linearised model).
+    Returns (means (T, 6), covariances (T, 6, 6) or None without ``covariances``, log p(Z)
+    of the linearised model).
     ``damping`` > 0 adds the Levenberg-Marquardt pseudo-observations x_t = xbar_t of
     variance 1 / damping; components of xbar outside C add the bound penalty; a model's
     posture prior adds phi_t = mu (wrapped to within pi of xbar) of variance sd^2.  Several
@@ -303,12 +308,13 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
     C, cv = np.empty((T, 6)), np.empty((T, 6))
     _pseudo_observations(xbar, model.lower_bound, model.upper_bound, float(damping),
                          *_state_terms(model), C, cv)
-    ms, Ps, mf = np.empty((T, 6)), np.empty((T, 6, 6)), np.empty((T, 6))
+    ms, mf = np.empty((T, 6)), np.empty((T, 6))
+    Ps = np.empty((T if covariances else 0, 6, 6))
     Qd = np.broadcast_to(model.Q_diag if q is None else q, (T, 6)).copy()
     F = model.F_steps(time) if F is None else F
     ll = _rts_pass(F, Qd, Y, H, model.R_diag, C, cv,
-                   np.asarray(m0, float), np.asarray(P0, float), ms, Ps, mf)
-    return ms, Ps, float(ll)
+                   np.asarray(m0, float), np.asarray(P0, float), ms, Ps, mf, bool(covariances))
+    return ms, (Ps if covariances else None), float(ll)
 
 
 def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
@@ -348,7 +354,7 @@ def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
     J = map_cost(model, time, Z, X, m0, P0, q, F)
     lam = damping
     for _ in range(iterations):
-        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q, F)
+        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q, F, covariances=False)
         Jn = map_cost(model, time, Z, Xn, m0, P0, q, F)
         if Jn < J:
             X, J, lam = Xn, Jn, lam / 3.0
