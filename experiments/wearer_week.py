@@ -1,0 +1,590 @@
+"""A wearer-week through the fleet chain: ``limbkin batch``, ``summarize`` and ``report``.
+
+One simulated I2A wearer is followed for ``--days`` days (7 by default) of ``--hours`` hours
+of wear each (14 h, 07:00 to 21:00 UTC) at 50 Hz.  Each day's motion is the simulator's
+model of daily wear, :func:`limbkin.simulate.stress.daily_life` (minimum-jerk moves between
+random postures, each followed by a still hold of exponential length, mean 12 s, at most
+120 s, so that the arm is still most of the time), seeded per day, sensed by the layout's
+model with its white noise.  The nights are not worn: no samples.
+
+Why one recording for the week, not one per day: ``limbkin batch`` takes one recording per
+wearer (a wearer is a file's stem, or ``--wearer`` for a single file, and a folder already
+holding a wearer refuses a run of that wearer from another input file).  So the week is
+written, day by day, into one recording CSV whose clock runs from the first day's 07:00
+(``--start``), the time stamps jumping over each night (a 10 h step, which the screening
+takes as a gap and restarts the estimate at).  The batch writes it into ``day=`` partitions
+by the UTC day, which is what the summaries and the report read.
+
+Why ``c-ekf``: the recommended methods compute 0.1-0.4 s per second of data
+(:data:`RECOMMENDED_S_PER_S`), so a wearer-week with them is days of CPU on a 2-core
+machine; the cheap online filter makes the chain's own costs (reading, chunking, Dask,
+Parquet, summaries, report) visible within minutes.
+
+Stages, each through the real CLI in a child process (``python -m limbkin``), timed by wall
+clock, with the CPU time and the peak resident memory of the child and all its descendants
+(the batch's Dask workers) sampled by ``psutil``:
+
+1. simulate the week and write the recording CSV (in this process);
+2. ``limbkin batch WEEK.csv --mode online --method c-ekf --workers N --wearer W --start ...``;
+3. ``limbkin summarize OUT -o summary.parquet``;
+4. ``limbkin report OUT -o report.html``.
+
+Checked (a failure is a one-line error and exit status 1): every input sample is in the
+batch output exactly once (rows per day against the rows simulated for that day, and the
+output's time stamps against the input's), and every day has one summary row whose
+``n_samples`` is that day's input rows.  The same metrics computed on the true motion (no
+draws) are printed beside the estimate's, to show what the cheap filter's summaries say.
+
+Everything is written under a work folder (a temporary one, removed afterwards, unless
+``--workdir`` names one, which must be empty and outside the repository and is kept).
+``--quick``: 7 days of 2 minutes, 1-minute chunks, well under a minute.
+``--markdown PATH`` writes the results page (docs/results/wearer-week.md).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import shlex
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):   # run as a script: the repository root on the path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from experiments.common import ROOT, markdown_header  # noqa: E402
+
+RATE = 50.0
+LAYOUT = "I2A"
+METHOD = "c-ekf"
+MODE = "online"
+WEARER = "w01"
+#: the first worn hour of every day (UTC) and the latest a day's wear may end
+WAKE_HOUR = 7
+LAST_HOUR = 24
+#: the recommended methods' seconds of computing per second of data on one core
+#: (``python benchmarks/bench.py --recommended --quick``, as given in issue 25; not
+#: remeasured by this driver)
+RECOMMENDED_S_PER_S = {"map-smoother (offline)": 0.107, "lag-smoother (lagged)": 0.166,
+                       "refit-pool (online)": 0.369}
+#: the summary columns shown per day: (column, heading, decimals)
+SHOWN = (("active_min", "active min", 1), ("gmac_min", "GMAC min", 1),
+         ("n_movements", "movements", 0), ("move_min", "moving min", 1),
+         ("shoulder_p50_deg", "shoulder p50 °", 1), ("elbow_p50_deg", "elbow p50 °", 1),
+         ("shoulder_above30_min", "shoulder ≥30° min", 1), ("sparc_median", "SPARC", 2))
+
+
+class BadInput(Exception):
+    """A bad option of this driver: one line, exit status 2."""
+
+
+class CheckFailed(Exception):
+    """A count that does not add up: one line, exit status 1."""
+
+
+@dataclass
+class Stage:
+    """One timed stage: its name, wall and CPU seconds (all its processes), the peak of
+    their resident memory summed (MiB; None when not measured), the lines it printed and
+    the number of processes it ran."""
+
+    name: str
+    wall_s: float
+    cpu_s: float
+    peak_mib: float | None
+    printed: list = field(default_factory=list)
+    processes: int = 1
+
+
+@dataclass
+class Week:
+    """What the simulation wrote: the recording, the days (ISO dates), the rows of each
+    day, every time stamp, and the metrics of each day's true motion."""
+
+    csv: Path
+    days: list
+    rows: dict
+    time: np.ndarray
+    truth_rows: dict
+
+
+def day_names(first: dt.date, n: int) -> list[str]:
+    """The ISO dates of ``n`` consecutive days from ``first``."""
+    return [(first + dt.timedelta(days=k)).isoformat() for k in range(n)]
+
+
+def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: int) -> Week:
+    """Simulate the wearer-week (module doc) and write it as one recording CSV.
+
+    Day k's samples are ``daily_life(model, seed + k)``'s first ``hours`` hours, stamped
+    ``k * 86400 + i / RATE`` s after the first day's wake-up; each day is written with
+    :func:`limbkin.io.write_recording` and appended to the week's file, so only one day is
+    held in memory.  Also returns each day's metrics on the true motion
+    (:func:`limbkin.summary.daily.summarize_day` without draws).
+    """
+    from limbkin.fleet import parse_start, utc_ns
+    from limbkin.io import write_recording
+    from limbkin.model import LimbModel
+    from limbkin.simulate.stress import daily_life
+    from limbkin.summary import SummarySettings
+    from limbkin.summary.daily import summarize_day
+
+    model = LimbModel.load(LAYOUT)
+    start = parse_start(start_iso(first))
+    n = int(round(hours * 3600 * RATE))
+    chunk_s = 60.0
+    per_chunk = int(round(chunk_s * RATE))
+    csv = folder / f"{WEARER}.csv"
+    names = day_names(first, days)
+    rows, times, truth_rows = {}, [], {}
+    settings = SummarySettings(draws=0)
+    with open(csv, "wb") as week:
+        for k, day in enumerate(names):
+            gen = daily_life(model, seed=seed + k, rate=RATE, chunk_s=chunk_s)
+            parts = [next(gen) for _ in range(-(-n // per_chunk))]
+            t = np.concatenate([p[0] for p in parts])[:n] + k * 86400.0
+            Z = np.concatenate([p[1] for p in parts])[:n]
+            X = np.concatenate([p[2] for p in parts])[:n]
+            tmp = folder / f".day-{k}.csv"
+            write_recording(tmp, t, Z, model.channels)
+            with open(tmp, "rb") as fh:
+                if k:
+                    fh.readline()          # the header only once
+                shutil.copyfileobj(fh, week, 1 << 24)
+            tmp.unlink()
+            rows[day] = n
+            times.append(t)
+            zeros = np.zeros(n)
+            cols = {"time": t, "utc": utc_ns(t, start), "phi1": X[:, 0], "omega1": X[:, 1],
+                    "phi2": X[:, 3], "omega2": X[:, 4], "phi1_sd": zeros, "omega1_sd": zeros,
+                    "phi2_sd": zeros, "omega2_sd": zeros, "flags": np.zeros(n, np.int64)}
+            truth_rows[day], _ = summarize_day(cols, settings, np.random.default_rng(0))
+    return Week(csv, names, rows, np.concatenate(times), truth_rows)
+
+
+def start_iso(first: dt.date) -> str:
+    """``--start`` of the batch: the first day's wake-up, UTC."""
+    return f"{first.isoformat()}T{WAKE_HOUR:02d}:00:00Z"
+
+
+class Sampler:
+    """Resource use of a process and all its descendants, sampled every ``period`` s in a
+    thread (``psutil``, a dependency of Dask distributed): the CPU time of every process
+    seen (its last sample; the final fraction of a period of each is missed) and the peak
+    of the resident memory summed over the processes alive at a sample."""
+
+    def __init__(self, pid: int, period: float = 0.2):
+        import threading
+
+        import psutil
+
+        self.root = psutil.Process(pid)
+        self.period = period
+        self.cpu = {}
+        self.peak_rss = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def _loop(self):
+        import psutil
+
+        while not self.stop.is_set():
+            try:
+                procs = [self.root, *self.root.children(recursive=True)]
+            except psutil.Error:
+                procs = []
+            rss = 0
+            for p in procs:
+                try:
+                    with p.oneshot():
+                        c = p.cpu_times()
+                        self.cpu[p.pid] = c.user + c.system
+                        rss += p.memory_info().rss
+                except psutil.Error:
+                    continue
+            self.peak_rss = max(self.peak_rss, rss)
+            self.stop.wait(self.period)
+
+    def close(self) -> tuple[float, float, int]:
+        """Stop sampling; (CPU seconds of all processes, peak summed RSS MiB, processes seen)."""
+        self.stop.set()
+        self.thread.join()
+        return sum(self.cpu.values()), self.peak_rss / 2**20, len(self.cpu)
+
+
+def run_stage(name: str, args: list, log_dir: Path) -> Stage:
+    """Run ``python -m limbkin ARGS`` as a child process, its output to files in
+    ``log_dir``; its CPU time and peak memory are those of the child and all its
+    descendants (the batch's Dask workers), sampled by :class:`Sampler`.  A failure raises
+    CheckFailed with the child's last line of error output."""
+    import subprocess
+
+    out, err = log_dir / f"{name}.stdout", log_dir / f"{name}.stderr"
+    cmd = [sys.executable, "-m", "limbkin", *map(str, args)]
+    t0 = time.perf_counter()
+    with open(out, "wb") as fo, open(err, "wb") as fe:
+        proc = subprocess.Popen(cmd, stdout=fo, stderr=fe, stdin=subprocess.DEVNULL)
+        sampler = Sampler(proc.pid)
+        proc.wait()
+        cpu, peak, n_proc = sampler.close()
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        lines = [ln for ln in err.read_text(errors="replace").splitlines() if ln.strip()]
+        raise CheckFailed(f"limbkin {name} exited with {proc.returncode}: "
+                          f"{lines[-1] if lines else '(no error output)'}")
+    printed = [ln for ln in out.read_text().splitlines() if ln.strip()]
+    return Stage(name, wall, cpu, peak, printed, n_proc)
+
+
+def count_output(out: Path) -> dict:
+    """Rows per ``day=`` partition of the batch output, with every time stamp, read from the
+    Parquet parts themselves (not the manifest): {day: times}."""
+    import pyarrow.parquet as pq
+
+    found = {}
+    for wd in sorted(out.glob("wearer=*")):
+        if wd.name != f"wearer={WEARER}":
+            raise CheckFailed(f"{out}: unexpected wearer folder {wd.name} (only {WEARER} was run)")
+        for dd in sorted(wd.glob("day=*")):
+            ts = [pq.read_table(f, columns=["time"]).column("time").to_numpy()
+                  for f in sorted(dd.glob("part-*.parquet"))]
+            found[dd.name.removeprefix("day=")] = np.concatenate(ts) if ts else np.empty(0)
+    return found
+
+
+def check_counts(week: Week, found: dict, table) -> list[str]:
+    """Every input sample once in the output, one summary row per day; the lines to print.
+    Raises CheckFailed naming the first day that does not add up."""
+    lines = []
+    if sorted(found) != week.days:
+        raise CheckFailed(f"batch output days {sorted(found)} are not the simulated days {week.days}")
+    for day in week.days:
+        got, want = len(found[day]), week.rows[day]
+        if got != want:
+            raise CheckFailed(f"{day}: {got} rows in the batch output, {want} samples simulated")
+    out_t = np.sort(np.concatenate([found[d] for d in week.days]))
+    if np.any(np.diff(out_t) <= 0):
+        raise CheckFailed("the batch output repeats a time stamp")
+    if out_t.shape != week.time.shape or not np.allclose(out_t, week.time, rtol=0, atol=1e-6):
+        raise CheckFailed("the batch output's time stamps are not the recording's")
+    days = list(table["day"])
+    if sorted(days) != week.days or len(days) != len(set(days)):
+        raise CheckFailed(f"summary rows {days} are not one per simulated day {week.days}")
+    for _, r in table.iterrows():
+        if int(r["n_samples"]) != week.rows[r["day"]]:
+            raise CheckFailed(f"{r['day']}: summary n_samples {int(r['n_samples'])}, "
+                              f"{week.rows[r['day']]} samples simulated")
+    total = sum(week.rows.values())
+    lines.append(f"check: {total:,} samples simulated = {len(out_t):,} rows in the batch output "
+                 f"(each time stamp once; per day {', '.join(f'{d} {len(found[d]):,}' for d in week.days)})")
+    lines.append(f"check: {len(table)} summary rows, one per day, each with n_samples = the day's samples")
+    return lines
+
+
+def parquet_bytes(out: Path) -> int:
+    """Bytes of the batch output's Parquet parts."""
+    return sum(f.stat().st_size for f in out.rglob("part-*.parquet"))
+
+
+def clock(hours: float) -> str:
+    """A time of day, HH:MM, from hours after midnight."""
+    m = int(round(hours * 60))
+    return f"{m // 60:02d}:{m % 60:02d}"
+
+
+def fmt(x, decimals: int) -> str:
+    """A number for a table; NaN as an empty cell."""
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return ""
+    return f"{x:,.{decimals}f}"
+
+
+def summary_rows(table, week: Week) -> tuple[list[str], list[str]]:
+    """The per-day summary as Markdown lines (value ± sd, with the confident counts) and the
+    same metrics on the true motion."""
+    head = ("| day | samples | confident | " + " | ".join(h for _, h, _ in SHOWN) + " |")
+    rule = "|" + "---|" * (3 + len(SHOWN))
+    est = [head, rule]
+    for _, r in table.sort_values("day").iterrows():
+        cells = [r["day"], f"{int(r['n_samples']):,}", f"{int(r['n_confident']):,}"]
+        for c, _, d in SHOWN:
+            v, s = float(r[c]), float(r[f"{c}_sd"])
+            cells.append(fmt(v, d) + (f" ± {fmt(s, d)}" if np.isfinite(s) else ""))
+        est.append("| " + " | ".join(cells) + " |")
+    tru = [head, rule]
+    for day in week.days:
+        r = week.truth_rows[day]
+        cells = [day, f"{int(r['n_samples']):,}", f"{int(r['n_confident']):,}"]
+        cells += [fmt(float(r[c]), d) for c, _, d in SHOWN]
+        tru.append("| " + " | ".join(cells) + " |")
+    return est, tru
+
+
+def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, workers: int,
+        chunk_hours: float) -> dict:
+    """The whole chain in ``workdir`` (module doc); returns what the page reports."""
+    import pandas as pd
+
+    log = workdir / "logs"
+    log.mkdir(parents=True)
+    stages = []
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    week = simulate_week(workdir, days, hours, first, seed)
+    stages.append(Stage("simulate", time.perf_counter() - t0, time.process_time() - c0, None,
+                        [f"wrote {week.csv.name} ({sum(week.rows.values()):,} samples, "
+                         f"{week.csv.stat().st_size / 1e6:.1f} MB)"]))
+    out, summary, report = workdir / "out", workdir / "summary.parquet", workdir / "report.html"
+    batch_args = ["batch", week.csv, "--layout", LAYOUT, "--mode", MODE, "--method", METHOD,
+                  "--workers", workers, "--wearer", WEARER, "--start", start_iso(first),
+                  "--chunk-hours", repr(chunk_hours), "-o", out]
+    stages.append(run_stage("batch", batch_args, log))
+    stages.append(run_stage("summarize", ["summarize", out, "-o", summary], log))
+    stages.append(run_stage("report", ["report", out, "-o", report], log))
+    table = pd.read_parquet(summary)
+    checks = check_counts(week, count_output(out), table)
+    n = sum(week.rows.values())
+    pq_bytes = parquet_bytes(out)
+    return {"week": week, "stages": stages, "table": table, "checks": checks, "samples": n,
+            "data_s": n / RATE, "parquet_bytes": pq_bytes, "csv_bytes": week.csv.stat().st_size,
+            "manifest_bytes": (out / "manifest.json").stat().st_size,
+            "summary_bytes": summary.stat().st_size, "report_bytes": report.stat().st_size,
+            "parts": len(list(out.rglob("part-*.parquet"))), "days": days, "hours": hours,
+            "workers": workers, "chunk_hours": chunk_hours, "first": first, "seed": seed,
+            "batch_args": batch_args}
+
+
+def figure_lines(r: dict) -> list[str]:
+    """The printed figures (also the page's)."""
+    b = next(s for s in r["stages"] if s.name == "batch")
+    lines = [f"data: {r['days']} days x {r['hours']:g} h at {RATE:g} Hz = {r['samples']:,} samples, "
+             f"{r['data_s'] / 3600:.1f} h of data"]
+    for s in r["stages"]:
+        mem = (f", peak {s.peak_mib:,.0f} MiB (summed over {s.processes} "
+               f"process{'es' if s.processes != 1 else ''})"
+               if s.peak_mib is not None else "")
+        lines.append(f"{s.name}: {s.wall_s:.1f} s wall, {s.cpu_s:.1f} s CPU{mem}")
+    lines.append(f"batch: {b.wall_s / r['data_s']:.5f} s wall per s of data on {r['workers']} "
+                 f"workers, {b.cpu_s / r['data_s']:.5f} s CPU per s of data (all processes), "
+                 f"{r['parts']} parts")
+    lines.append(f"sizes: recording CSV {r['csv_bytes'] / 1e6:,.1f} MB "
+                 f"({r['csv_bytes'] / r['samples']:.1f} B/sample); Parquet parts "
+                 f"{r['parquet_bytes'] / 1e6:,.1f} MB ({r['parquet_bytes'] / r['samples']:.1f} "
+                 f"B/sample); manifest {r['manifest_bytes'] / 1e3:.1f} kB; summary "
+                 f"{r['summary_bytes'] / 1e3:.1f} kB; report {r['report_bytes'] / 1e6:.2f} MB")
+    return lines + r["checks"]
+
+
+def markdown(r: dict, header: str) -> str:
+    """The results page."""
+    st = {s.name: s for s in r["stages"]}
+    est, tru = summary_rows(r["table"], r["week"])
+    week_s = r["data_s"]
+    cost = [f"| {m} | {v:.3f} | {v * week_s / 3600:,.1f} h | {v * week_s / 3600 / r['workers']:,.1f} h |"
+            for m, v in RECOMMENDED_S_PER_S.items()]
+    b = st["batch"]
+    stage_rows = []
+    for s in r["stages"]:
+        mem = f"{s.peak_mib:,.0f}" if s.peak_mib is not None else "—"
+        stage_rows.append(f"| {s.name} | {s.wall_s:.1f} | {s.cpu_s:.1f} | {mem} |")
+    cli = "\n".join(f"    {ln}" for s in r["stages"] for ln in s.printed)
+    args = ["limbkin", *("WORK/" + Path(a).name if isinstance(a, Path) else str(a)
+                         for a in r["batch_args"])]
+    return "\n".join([
+        header,
+        "# A wearer-week through batch, summarize and report",
+        "",
+        f"One simulated {LAYOUT} wearer, {r['days']} days of {r['hours']:g} h of wear "
+        f"({WAKE_HOUR:02d}:00 to {clock(WAKE_HOUR + r['hours'])} UTC from {r['first']}) at "
+        f"{RATE:g} Hz: {r['samples']:,} samples, {week_s / 3600:.1f} h of data, through the "
+        f"real CLI: `limbkin batch` (method `{METHOD}`, {r['workers']} workers, "
+        f"{r['chunk_hours']:g} h chunks), `limbkin summarize` and `limbkin report`. "
+        "Made by `experiments/wearer_week.py` (its docstring has the details).",
+        "",
+        "**Motion.** Each day is `limbkin.simulate.stress.daily_life` (seed "
+        f"{r['seed']} + day): minimum-jerk moves of 0.8–2 s between random postures (upper arm "
+        "0–2 rad, elbow 0.1–2 rad), each followed by a still hold of exponential length "
+        "(mean 12 s, at most 120 s), so the arm is still most of the day; the readings are "
+        "the layout's model plus its white noise. The real human trials of "
+        "`../shared/data/arm_motion` are not used: the simulator's path for them "
+        "(`limbkin.simulate.human.chain`) strings them into continuous activity with "
+        "holds of 0.3–1.5 s and has no long rests, and interleaving them with rests would "
+        "be new motion invented here; they also hold only about half an hour of distinct "
+        "motion, so a week's moving time would repeat each trial many times.",
+        "",
+        "**One recording for the week.** `limbkin batch` takes one recording per wearer "
+        "(a wearer is a file's stem, `--wearer` names the wearer of a single file, and an "
+        "output folder holding a wearer refuses a run of that wearer from another input "
+        "file), so a wearer's daily files cannot go into one wearer's partitions. The "
+        "driver therefore writes the week day by day into one CSV whose clock starts at the "
+        f"first day's {WAKE_HOUR:02d}:00 (`--start`), the time stamps jumping over each "
+        "night; the screening takes each night as a gap and restarts the estimate there "
+        "(one `restart` flag each morning).",
+        "",
+        "**Why `c-ekf`.** The recommended methods compute, per second of data on one core "
+        "(`python benchmarks/bench.py --recommended --quick`, figures of issue 25, not "
+        "remeasured here), and would take on this week:",
+        "",
+        "| method | s per s of data | CPU for this week | wall on "
+        f"{r['workers']} cores |",
+        "|---|---|---|---|",
+        *cost,
+        "",
+        "so the cheap online filter is run instead: this page measures the chain, not the "
+        "estimates' accuracy ([choosing-a-method.md](../choosing-a-method.md) has that).",
+        "",
+        "## Costs",
+        "",
+        "| stage | wall s | CPU s | peak MiB |",
+        "|---|---|---|---|",
+        *stage_rows,
+        "",
+        f"* batch: **{b.wall_s / week_s:.5f} s of wall time per second of data** on "
+        f"{r['workers']} workers ({b.cpu_s / week_s:.5f} s of CPU per second of data, all "
+        f"processes: reading the CSV, planning, the workers, writing {r['parts']} parts); "
+        f"a week of data in {b.wall_s / 60:.1f} min.",
+        f"* sizes: the recording CSV {r['csv_bytes'] / 1e6:,.1f} MB "
+        f"({r['csv_bytes'] / r['samples']:.1f} B/sample); the Parquet parts "
+        f"{r['parquet_bytes'] / 1e6:,.1f} MB (**{r['parquet_bytes'] / r['samples']:.1f} bytes "
+        f"per sample**, 20 columns, mostly float64); the manifest "
+        f"{r['manifest_bytes'] / 1e3:.1f} kB; the summary table {r['summary_bytes'] / 1e3:.1f} kB; "
+        f"the report **{r['report_bytes'] / 1e6:.2f} MB**.",
+        "* CPU and peak memory of a CLI stage are sampled every 0.2 s over its process and "
+        "all its descendants (the batch's Dask workers and their helpers, "
+        f"{st['batch'].processes} processes in all): CPU summed over them, memory the peak "
+        "of their resident sets summed. `simulate` ran in the driver's own process (its "
+        "CPU; no memory figure).",
+        "",
+        "The commands (`WORK` the work folder):",
+        "",
+        f"    {shlex.join(args)}",
+        "    limbkin summarize WORK/out -o WORK/summary.parquet",
+        "    limbkin report WORK/out -o WORK/report.html",
+        "",
+        "What they printed:",
+        "",
+        cli,
+        "",
+        "## Checks",
+        "",
+        *(f"* {ln.removeprefix('check: ')}" for ln in r["checks"]),
+        "",
+        "## The week's summary",
+        "",
+        "One row per day as `limbkin summarize` writes it (value ± its `_sd`, 16 draws, "
+        "AR(1) 1 s; confident: phi1_sd and phi2_sd ≤ 0.25 rad and no excluding flag):",
+        "",
+        *est,
+        "",
+        "The same metrics on the true motion (all samples, no draws), for scale:",
+        "",
+        *tru,
+        "",
+        contrast(r),
+        "",
+    ])
+
+
+def contrast(r: dict) -> str:
+    """A paragraph on what the cheap filter's summaries say against the truth's, from the
+    week's means."""
+    t = r["table"]
+    truth = r["week"].truth_rows
+    def mean(c):
+        return float(t[c].mean()), float(np.mean([truth[d][c] for d in r["week"].days]))
+    act, sh, el = mean("active_min"), mean("shoulder_p50_deg"), mean("elbow_p50_deg")
+    conf = float(t["n_confident"].sum() / t["n_samples"].sum())
+    return (f"Over the week the estimate's days average {act[0]:.1f} active minutes against "
+            f"the truth's {act[1]:.1f}, a median shoulder angle of {sh[0]:.1f}° against "
+            f"{sh[1]:.1f}° and a median elbow angle of {el[0]:.1f}° against {el[1]:.1f}°; "
+            f"{100 * conf:.1f} % of the samples are confident. These are `{METHOD}`'s answers "
+            f"on {LAYOUT} (both accelerometers on the forearm), which does not split the "
+            "forearm's orientation between the shoulder and the elbow and whose noisy rates "
+            "read as activity: what this page measures is the chain's throughput, sizes and "
+            "bookkeeping, not the summaries a recommended method would give.")
+
+
+def parse_args(argv):
+    """The options (module doc); BadInput for a bad one."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="7 days of 2 minutes, 1-minute chunks")
+    p.add_argument("--days", type=int, help="days of wear (default 7)")
+    p.add_argument("--hours", type=float, help=f"hours of wear per day, from {WAKE_HOUR:02d}:00 "
+                   "UTC (default 14; --quick 2 minutes)")
+    p.add_argument("--first-day", default="2024-03-04", help="the first day, YYYY-MM-DD (UTC)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first day's motion (day k: + k)")
+    p.add_argument("--workers", type=int, default=2, help="the batch's worker processes (default 2)")
+    p.add_argument("--chunk-hours", type=float, help="the batch's chunks (default 1; --quick 1/60)")
+    p.add_argument("--workdir", help="an empty or new folder outside the repository for the "
+                   "recording and the outputs, kept (default: a temporary folder, removed)")
+    p.add_argument("--markdown", metavar="FILE", help="also write the results page")
+    a = p.parse_args(argv)
+    a.days = a.days if a.days is not None else 7
+    a.hours = a.hours if a.hours is not None else (2 / 60 if a.quick else 14.0)
+    a.chunk_hours = a.chunk_hours if a.chunk_hours is not None else (1 / 60 if a.quick else 1.0)
+    if a.days < 1:
+        raise BadInput(f"--days: expected at least 1, got {a.days}")
+    if not 0 < a.hours <= LAST_HOUR - WAKE_HOUR:
+        raise BadInput(f"--hours: expected more than 0 and at most {LAST_HOUR - WAKE_HOUR} (wear "
+                       f"from {WAKE_HOUR:02d}:00 UTC ends by midnight), got {a.hours:g}")
+    if a.hours * 3600 * RATE < 50:
+        raise BadInput(f"--hours: a day needs at least one second of samples, got {a.hours:g} h")
+    if a.workers < 1:
+        raise BadInput(f"--workers: expected at least 1, got {a.workers}")
+    if not a.chunk_hours > 0:
+        raise BadInput(f"--chunk-hours: expected a positive number, got {a.chunk_hours:g}")
+    try:
+        a.first = dt.date.fromisoformat(a.first_day)
+    except ValueError:
+        raise BadInput(f"--first-day: expected YYYY-MM-DD, got {a.first_day!r}") from None
+    if a.workdir is not None:
+        w = Path(a.workdir).resolve()
+        if w == ROOT or ROOT in w.parents:
+            raise BadInput(f"--workdir {a.workdir}: inside the repository; choose a folder outside it")
+        if w.exists() and (not w.is_dir() or any(w.iterdir())):
+            raise BadInput(f"--workdir {a.workdir}: exists and is not an empty folder")
+    if a.markdown is not None and not Path(a.markdown).resolve().parent.is_dir():
+        raise BadInput(f"--markdown {a.markdown}: folder {Path(a.markdown).parent} does not exist")
+    return a
+
+
+def main(argv=None) -> int:
+    """Run the chain, print the figures, write the page; 2 on bad options, 1 on a failed
+    stage or check."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if threading.current_thread() is threading.main_thread():
+        # a terminated run still removes its temporary folder (SystemExit unwinds it)
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    try:
+        a = parse_args(argv)
+    except BadInput as e:
+        print(f"wearer_week: {e}", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="limbkin-week-") as tmp:
+        work = Path(a.workdir) if a.workdir else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        try:
+            r = run(work, a.days, a.hours, a.first, a.seed, a.workers, a.chunk_hours)
+        except CheckFailed as e:
+            print(f"wearer_week: {e}", file=sys.stderr)
+            return 1
+        for line in figure_lines(r):
+            print(line)
+        est, _ = summary_rows(r["table"], r["week"])
+        print("\n".join(est))
+        if a.markdown:
+            page = markdown(r, markdown_header(shlex.join(["python", "experiments/wearer_week.py", *argv])))
+            Path(a.markdown).write_text(page)
+            print(f"wrote {a.markdown}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
