@@ -29,7 +29,9 @@ Printed, for C-ERPF on I2A (3000 particles is the paper's setting):
    peak of the run (offline at half the recording and the whole: how it grows with the
    length), the target of issue 23 (:data:`TARGETS`) with whether it is met, and C-ERPF's
    computing per second of data (3000 particles, the same recording, mode and path) with
-   the recommended method's ratio to it; ``--recommended`` prints only these rows;
+   the recommended method's ratio to it, and for the streams a second row with sliced
+   solves (:data:`SLICED_PASSES`, the option ``fit_passes``: no sample waits for a whole
+   fit); ``--recommended`` prints only these rows;
 6. the roofline: the core's measured rate of vector multiply-adds (:func:`vector_peak`),
    the time C-ERPF's per-particle propagation takes (:func:`propagation_ns`) in units of
    that rate, and the arithmetic its generated loop asks for
@@ -302,6 +304,10 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
 #: streams' steady cost starts once their fit windows have filled
 RECOMMENDED_S = {False: 90.0, True: 36.0}
 
+#: the sliced-solve variants measured beside the recommended rows: RTS passes per sample
+#: (``fit_passes``; limbkin.estimators.fixedlag, "Sliced solves")
+SLICED_PASSES = {"lagged": 2, "online": 4}
+
 #: issue 23's targets per mode: seconds of computing per second of data and, online, the
 #: 99th percentile of the time to answer one sample
 TARGETS = {"offline": {"s_per_s": 0.005}, "lagged": {"s_per_s": 0.01},
@@ -309,7 +315,7 @@ TARGETS = {"offline": {"s_per_s": 0.005}, "lagged": {"s_per_s": 0.01},
 
 
 def mode_figures(model, time_s, Z, mode: str, *, method=None, n_particles=None,
-                 settle_s: float = 0.0, memory: bool = True) -> dict:
+                 settle_s: float = 0.0, memory: bool = True, **options) -> dict:
     """The cost of ``mode`` (its recommended method for ``model``, or ``method``) on one
     recording, through the public API: ``offline`` times :func:`limbkin.estimate` over the
     whole recording; ``lagged`` and ``online`` hand the samples one at a time to
@@ -320,7 +326,8 @@ def mode_figures(model, time_s, Z, mode: str, *, method=None, n_particles=None,
     flush, the stream's end, is not counted).  ``peak_MiB``: the ``tracemalloc`` peak of a
     second, untimed run (NumPy and Python allocations from the estimator's construction to
     its last answer, the recording itself outside).  ``cpu_per_wall``: the process's CPU
-    time over the timed run's wall time (about 1: one core)."""
+    time over the timed run's wall time (about 1: one core).  ``options``: the method's
+    settings, as :func:`limbkin.estimate` takes them (the row's ``options``)."""
     from limbkin import Recording, estimate, stream
 
     time_s, Z = np.asarray(time_s, float), np.asarray(Z, float)
@@ -333,16 +340,17 @@ def mode_figures(model, time_s, Z, mode: str, *, method=None, n_particles=None,
         if mode == "offline":
             a = time.perf_counter()
             res = estimate(Recording(time_s, Z, model), "offline", method=method,
-                           n_particles=n_particles)
+                           n_particles=n_particles, **options)
             return np.array([time.perf_counter() - a]), len(res.time), res.method
-        st = stream(model, mode, method=method, n_particles=n_particles)
+        st = stream(model, mode, method=method, n_particles=n_particles, **options)
         each, answers = _feed(st.push, time_s, Z)
         return each, answers + len(st.flush()), st.make.method
 
     c0, w0 = time.process_time(), time.perf_counter()
     each, answers, name = run()
     cpu_per_wall = (time.process_time() - c0) / (time.perf_counter() - w0)
-    row = {"mode": mode, "method": name, "samples": len(time_s), "answers": answers,
+    row = {"mode": mode, "method": name, "options": dict(options), "samples": len(time_s),
+           "answers": answers,
            "seconds": len(time_s) * dt, "cpu_per_wall": cpu_per_wall}
     if mode == "offline":
         row.update(whole_s=float(each[0]), s_per_s=float(each[0]) / (len(time_s) * dt),
@@ -397,19 +405,20 @@ def recommended_rows(seconds: float = 90.0, *, layout: str = "I2A", seed: int = 
         c_erpf = {"method": "c-erpf", "n_particles": c_erpf_particles}
         for kw in ({}, c_erpf):
             mode_figures(model, warm.time, warm.Z, mode, memory=False, **kw)
-        if mode == "offline":
-            half = len(rec.time) // 2
-            lengths = [mode_figures(model, rec.time[:n], rec.Z[:n], mode)
-                       for n in (half, len(rec.time))]
-            row = dict(lengths[-1], lengths=lengths)
-        else:
-            row = mode_figures(model, rec.time, rec.Z, mode, settle_s=settle)
         base = mode_figures(model, rec.time, rec.Z, mode, settle_s=settle, memory=False, **c_erpf)
-        row.update(layout=layout, transition=advice.transition,
-                   settle_s=0.0 if mode == "offline" else settle,
-                   c_erpf_s_per_s=base["s_per_s"], vs_c_erpf=row["s_per_s"] / base["s_per_s"],
-                   c_erpf_particles=c_erpf_particles, meets=meets_target(row))
-        rows.append(row)
+        for opts in [{}] + ([{"fit_passes": SLICED_PASSES[mode]}] if mode in SLICED_PASSES else []):
+            if mode == "offline":
+                half = len(rec.time) // 2
+                lengths = [mode_figures(model, rec.time[:n], rec.Z[:n], mode)
+                           for n in (half, len(rec.time))]
+                row = dict(lengths[-1], lengths=lengths)
+            else:
+                row = mode_figures(model, rec.time, rec.Z, mode, settle_s=settle, **opts)
+            row.update(layout=layout, transition=advice.transition,
+                       settle_s=0.0 if mode == "offline" else settle,
+                       c_erpf_s_per_s=base["s_per_s"], vs_c_erpf=row["s_per_s"] / base["s_per_s"],
+                       c_erpf_particles=c_erpf_particles, meets=meets_target(row))
+            rows.append(row)
     return rows
 
 
@@ -428,7 +437,8 @@ def print_recommended(rows, out=print):
 
     table = [("mode", "method (transition)", "s/s", "wearers/core", "latency med / p99 / max ms",
               "peak MiB", "target", f"C-ERPF {rows[0]['c_erpf_particles']} s/s", "/ C-ERPF")]
-    table += [(r["mode"], f"{r['method']} ({r['transition']})", f"{r['s_per_s']:.4f}",
+    table += [(r["mode"], f"{r['method']} ({r['transition']})"
+               + "".join(f", {k}={v}" for k, v in r.get("options", {}).items()), f"{r['s_per_s']:.4f}",
                f"{r['wearers_per_core']:.1f}", latency(r), f"{r['peak_MiB']:.2f}", target(r),
                f"{r['c_erpf_s_per_s']:.4f}", f"{r['vs_c_erpf']:.1f}x") for r in rows]
     width = [max(len(line[i]) for line in table) for i in range(len(table[0]))]

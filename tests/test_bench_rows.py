@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import limbkin
-from benchmarks.bench import (TARGETS, meets_target, mode_figures, print_recommended,
-                              recommended_rows)
+from benchmarks.bench import (SLICED_PASSES, TARGETS, meets_target, mode_figures,
+                              print_recommended, recommended_rows)
 from limbkin.model import LimbModel
 
 SECONDS = 4.0
@@ -20,7 +20,10 @@ def rows():
 
 
 def test_one_row_per_mode_naming_the_recommended_method(rows):
-    assert [r["mode"] for r in rows] == list(limbkin.MODES)
+    plain = [r for r in rows if not r["options"]]
+    assert [r["mode"] for r in plain] == list(limbkin.MODES)
+    sliced = {r["mode"]: r["options"] for r in rows if r["options"]}
+    assert sliced == {m: {"fit_passes": p} for m, p in SLICED_PASSES.items()}
     for r in rows:
         advice = limbkin.recommend("I2A", r["mode"])
         assert (r["method"], r["transition"]) == (advice.method, advice.transition)
@@ -56,7 +59,9 @@ def test_the_table_prints_a_verdict_per_mode(rows):
     lines = []
     print_recommended(rows, lines.append)
     for r in rows:
-        (line,) = [x for x in lines if x.startswith(r["mode"] + " ") and r["method"] + " (" in x]
+        opts = "".join(f", {k}={v}" for k, v in r["options"].items())
+        (line,) = [x for x in lines if x.startswith(r["mode"] + " ")
+                   and f"{r['method']} ({r['transition']}){opts}  " in x]
         assert ("✓" in line) == r["meets"] and ("✗" in line) != r["meets"]
     assert any("at 2 s / 4 s of recording" in x for x in lines)
 

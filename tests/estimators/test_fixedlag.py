@@ -242,3 +242,60 @@ def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
     assert scores[False] > 0.3, scores
     res = FixedLagSmoother(model, x0=truth[0]).smooth(time, Z)       # the defaults
     assert np.mean(np.abs(wrap_angle(res.mean[:, 0] - truth[:, 0]))) / np.ptp(truth[:, 0]) <= 0.10
+
+
+def _pass_counter(monkeypatch):
+    """Count the RTS passes the fits run (a spy around the real rts_smooth)."""
+    from limbkin.estimators import smoothing
+
+    calls = [0]
+    real = smoothing.rts_smooth
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(smoothing, "rts_smooth", counted)
+    return calls
+
+
+@pytest.mark.parametrize("passes", [2, 5])
+def test_sliced_solves_give_the_same_answers_a_few_samples_later(passes, monkeypatch):
+    """fit_passes > 0: each push runs at most that many RTS passes, and the answers are the
+    synchronous solver's, bit for bit, each given no earlier and at most every_s later."""
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=5, motion="reaching")
+    Z = rec.Z.copy()
+    Z[200:230] = np.nan                      # a gap of missing samples inside a window
+    kw = dict(lag_s=1.0, every_s=1.0, fit_window_s=5.0)
+
+    def run(**extra):
+        f = FixedLagSmoother(model, **kw, **extra)
+        given, per_push = [], []
+        for k in range(len(rec.time)):
+            before = calls[0]
+            given += [(k, e) for e in f.push(Z[k], rec.time[k])]
+            per_push.append(calls[0] - before)
+        given += [(len(rec.time), e) for e in f.flush()]
+        return given, np.array(per_push)
+
+    calls = _pass_counter(monkeypatch)
+    sync, sync_passes = run()
+    sliced, sliced_passes = run(fit_passes=passes)
+    assert len(sliced) == len(sync) == len(rec.time)
+    for (ks, a), (k0, b) in zip(sliced, sync):
+        assert a.time == b.time and a.loglik == b.loglik and a.n_missing == b.n_missing
+        np.testing.assert_array_equal(a.mean, b.mean)
+        np.testing.assert_array_equal(a.cov, b.cov)
+        assert a.minor_mode == b.minor_mode
+        assert k0 <= ks <= k0 + 50                   # at most every_s = 50 samples later
+    assert sliced_passes.max() == passes < sync_passes.max()
+    assert sliced_passes.sum() == sync_passes.sum()      # the same fits, spread out
+    assert max(ks - k0 for (ks, _), (k0, _) in zip(sliced, sync)) > 0
+
+
+def test_fit_passes_must_be_a_whole_number():
+    m = LimbModel.preset("I2A")
+    for bad in (-1, 1.5):
+        with pytest.raises(InputError, match="fit_passes"):
+            FixedLagSmoother(m, fit_passes=bad)

@@ -37,7 +37,11 @@ REFIT_FILTERS = {"refit-filter": lambda m: RefitFilter(m, **LINEAR_SOLVER),
                  "refit-rbpf, gate 0": lambda m: RefitRBPF(m, 16, gate=0.0, **LINEAR_SOLVER),
                  "refit-rbpf, gate inf": lambda m: RefitRBPF(m, 16, gate=np.inf, **LINEAR_SOLVER),
                  # the pool of two answers that are both the Kalman filter's
-                 "refit-pool": lambda m: RefitPool(m, 16, **LINEAR_SOLVER)}
+                 "refit-pool": lambda m: RefitPool(m, 16, **LINEAR_SOLVER),
+                 # sliced solves: the solve's answer carried from its window's end by the
+                 # bridge, on a linear model still the Kalman filter's
+                 "refit-filter, sliced": lambda m: RefitFilter(m, fit_passes=10, **LINEAR_SOLVER),
+                 "refit-pool, sliced": lambda m: RefitPool(m, 16, fit_passes=10, **LINEAR_SOLVER)}
 
 
 @pytest.mark.parametrize("which", REFIT_FILTERS)
@@ -380,3 +384,42 @@ def test_refit_rbpf_and_refit_pool_beat_c_erpf_on_arm_motion():
         check_bands(runs, meth, motion, sd_table("human-reverting", "refit-rbpf")[[0, 3]])
         check_beats_c_erpf(runs, pool, motion)
         check_bands(runs, pool, motion, None, ranges_on_reaching=True)
+
+
+def test_sliced_refit_answers_every_sample_at_once_within_its_passes(monkeypatch):
+    """fit_passes > 0: one answer per sample, no push runs more than fit_passes RTS passes
+    (the solves finish before the next is due), and with passes enough for a whole solve the
+    answers are the synchronous ones bit for bit."""
+    from limbkin.estimators import smoothing
+
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
+    rec = simulate(LimbModel.preset("I2A"), 8.0, 50.0, seed=4, motion="reaching")
+    kw = dict(every_s=0.5, fit_window_s=4.0)
+    calls = [0]
+    real = smoothing.rts_smooth
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(smoothing, "rts_smooth", counted)
+
+    def run(**extra):
+        f = RefitPool(model, 64, **kw, **extra)
+        out, per = [], []
+        for k in range(len(rec.time)):
+            before = calls[0]
+            out.append(f.step(rec.Z[k], rec.time[k]))
+            per.append(calls[0] - before)
+        return out, np.array(per), f
+
+    sync, sync_per, f0 = run()
+    sliced, per, f = run(fit_passes=4)
+    assert len(sliced) == len(rec.time) and per.max() == 4 < sync_per.max()
+    assert f.n_solves == f0.n_solves                 # every solve finished and applied
+    assert all(np.all(np.isfinite(e.mean)) and np.all(np.diagonal(e.cov) > 0) for e in sliced)
+    assert any(not np.array_equal(a.mean, b.mean) for a, b in zip(sliced, sync))
+    whole, _, _ = run(fit_passes=10**6)
+    for a, b in zip(whole, sync):
+        np.testing.assert_array_equal(a.mean, b.mean)
+        np.testing.assert_array_equal(a.cov, b.cov)

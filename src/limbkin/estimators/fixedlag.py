@@ -29,7 +29,18 @@ The solve (:class:`FixedLagSolver`), every ``every_s`` seconds at the newest sam
    factors (:mod:`limbkin.calibration.sd_factors`).
 
 At the end of a recording (:meth:`FixedLagSmoother.flush`) one last solve answers the rest.
-Each answer is final when given.  ``loglik`` is the bridging C-EKF's log predictive density
+Each answer is final when given.
+
+**Sliced solves** (``fit_passes`` > 0): a solve's fits are a fixed sequence of RTS passes
+(:func:`~limbkin.estimators.smoothing.ieks_steps`), so instead of running all of them at
+the sample where the solve is due, the solver takes its window, prior and starts there and
+runs ``fit_passes`` passes per sample from then on; the solution is applied when the last
+pass is done (the bridging C-EKF restarted from it and stepped again over the samples
+received since).  A solve still pending when the next one is due is finished first.  The
+lag smoother's answers are then the same numbers, given up to one solve's passes later
+(its delay in [lag_s, lag_s + every_s + the pending samples]); no sample waits for a
+whole solve.  Why a count of passes and not a time budget: the answers must not depend on
+the machine's speed.  ``loglik`` is the bridging C-EKF's log predictive density
 of the sample.  Memory is bounded: the window plus the samples waiting.  Deterministic.
 The online :class:`~limbkin.estimators.refit.RefitFilter` composes the same solver.
 
@@ -51,9 +62,9 @@ from ..registry import register, settings_for
 from .gaussian import kalman_update, mixture_moments
 from .kalman import CEKF
 from .mapsmoother import (REGIME_ITERATIONS, REGIME_ROUNDS, distinct_minima, minima_weights,
-                          refine_under_regimes, regime_settings)
+                          refine_steps, regime_settings)
 from .results import Estimate, FilterResult
-from .smoothing import ieks, neutral_split_start, smoother_prior
+from .smoothing import ieks_steps, neutral_split_start, smoother_prior
 
 #: the default delay: a sample is answered by the first solve at least this many seconds after it
 LAG_S = 2.0
@@ -68,8 +79,10 @@ class SolveSettings:
     """The fixed-lag solve's options (module doc, steps 1-5): a solve every ``every_s``
     seconds over the last ``fit_window_s`` seconds, the neutral ``split_starts``, the IEKS
     ``iterations`` (``warm_iterations`` from the warm start), ``merge_tol`` between distinct
-    minima, the ``hold_start`` fallback, the bands' ``band_temperature`` and the regime
-    refinement's ``regime_rounds`` and ``regime_iterations``."""
+    minima, the ``hold_start`` fallback, the bands' ``band_temperature``, the regime
+    refinement's ``regime_rounds`` and ``regime_iterations``, and ``fit_passes``: the RTS
+    passes of a pending solve run per sample (module doc, "Sliced solves"; 0: each solve
+    whole at the sample it is due)."""
 
     every_s: float = 1.0
     fit_window_s: float = 30.0
@@ -81,6 +94,7 @@ class SolveSettings:
     band_temperature: float = BAND_TEMPERATURE
     regime_rounds: int = REGIME_ROUNDS
     regime_iterations: int = REGIME_ITERATIONS
+    fit_passes: int = 0
 
 
 @dataclass(frozen=True)
@@ -149,6 +163,8 @@ class FixedLagSolver:
                              f"window when its answer is due), got {s.fit_window_s}")
         if int(s.iterations) < 1 or int(s.warm_iterations) < 1:
             raise InputError("iterations: expected at least 1")
+        if int(s.fit_passes) < 0 or int(s.fit_passes) != s.fit_passes:
+            raise InputError(f"fit_passes: expected a whole number >= 0, got {s.fit_passes}")
         if not (np.isfinite(s.band_temperature) and s.band_temperature >= 1.0):
             raise InputError(f"band_temperature: expected a number >= 1, got {s.band_temperature}")
         self.model = model
@@ -160,6 +176,7 @@ class FixedLagSolver:
         self.merge_tol = float(s.merge_tol)
         self.hold_start = bool(s.hold_start)
         self.band_temperature = float(s.band_temperature)
+        self.fit_passes = int(s.fit_passes)
         self.regime_rounds, self.regime_iterations = regime_settings(model, s.regime_rounds,
                                                                      s.regime_iterations)   # step 5
         # the NumPy reference step: the solves start from this bridge, and its compiled step
@@ -173,7 +190,9 @@ class FixedLagSolver:
         self.answered = 0         # global index of the first sample not yet answered
         self._prior = None        # (m0, P0) of the first window
         self._sol = None          # the last solve's best minimum: (a, X (n, 6), P (n, 6, 6), J / n)
-        self._last_solve = None   # time of the last solve
+        self._last_solve = None   # time of the newest sample of the last solve begun
+        self._pending = None      # a sliced solve begun, not yet applied: [inputs, steps, passes run]
+        self.latest = None        # the bridge's estimate of the newest sample
         self.n_hold_fallbacks = 0      # solves that needed the hold start (diagnostic)
 
     # ---- the buffer -----------------------------------------------------------------
@@ -191,9 +210,11 @@ class FixedLagSolver:
         """Whether any received sample is not yet answered."""
         return bool(self._t) and self.answered <= self.newest
 
-    def due_through(self, lag_s: float) -> int:
-        """One past the newest sample at least ``lag_s`` seconds older than the newest."""
-        return self._base + int(np.searchsorted(self._t, self._t[-1] - lag_s, "right"))
+    def due_through(self, lag_s: float, end: int) -> int:
+        """One past the newest sample at least ``lag_s`` seconds older than sample ``end``
+        (a global index; a solve's newest sample)."""
+        t_end = self._t[end - self._base]
+        return self._base + int(np.searchsorted(self._t, t_end - lag_s, "right"))
 
     def sample(self, j: int):
         """(time, observation, bridge loglik) of buffered sample ``j`` (global index)."""
@@ -205,29 +226,86 @@ class FixedLagSolver:
         """Buffer one sample and step the bridging C-EKF over it.  With ``bridge_posture``
         the posture prior's pseudo-observations phi = mu (variances sd^2, residuals wrapped)
         follow the data as a second update, as in the RBPF -- except where a solve is due,
-        which replaces the bridge's state at once."""
+        whose solution replaces the bridge's state there (at once, or when a sliced solve
+        ends)."""
         est = self._ekf.step(z, time)     # validates z and the time order
         if self._prior is None:
             self._prior = smoother_prior(self.single, self.x0, est.mean, est.cov)
             self._last_solve = float(time)
         due = float(time) - self._last_solve >= self.every_s - 1e-9
         if self._bridge_posture is not None and not due:
-            H, mu, var = self._bridge_posture
-            e = self._ekf
-            ang = list(kin.ANGLE_INDICES)
-            x, P, _ = kalman_update(e.x, e.P, e.x[ang] + kin.wrap_angle(mu - e.x[ang]), e.x[ang], H, var)
-            e.x, e.P = self.single.project(kin.wrap_state(x)), P
-            est = replace(est, mean=e.x.copy(), cov=e.P.copy())
+            est = self._posture_update(self._ekf, est)
         self._t.append(float(time))
         self._z.append(np.asarray(z, float).reshape(-1))
         self._ext.append(est.mean)
         self._ll.append(est.loglik)
+        self.latest = est
         return BridgeStep(est, due)
 
+    @property
+    def pending(self) -> bool:
+        """Whether a sliced solve has begun and is not yet applied."""
+        return self._pending is not None
+
+    def _posture_update(self, e: CEKF, est: Estimate) -> Estimate:
+        """The second update of a bridging C-EKF ``e`` by the posture prior
+        (:meth:`receive`); returns its estimate ``est`` with the updated moments."""
+        H, mu, var = self._bridge_posture
+        ang = list(kin.ANGLE_INDICES)
+        x, P, _ = kalman_update(e.x, e.P, e.x[ang] + kin.wrap_angle(mu - e.x[ang]), e.x[ang], H, var)
+        e.x, e.P = self.single.project(kin.wrap_state(x)), P
+        return replace(est, mean=e.x.copy(), cov=e.P.copy())
+
     def solve(self) -> Solve:
-        """Steps 1-5 of the module doc over the window ending at the newest sample; makes
-        the best minimum the next solve's start and the bridging C-EKF's state."""
-        md = self.single
+        """Steps 1-5 of the module doc over the window ending at the newest sample, at once;
+        makes the best minimum the next solve's start and the bridging C-EKF's state."""
+        self.begin()
+        return self.advance(None)
+
+    def begin(self) -> None:
+        """Begin a solve over the window ending at the newest sample: its window, prior and
+        starts are taken now, its passes run by :meth:`advance`."""
+        if self._pending is not None:
+            raise RuntimeError("begin: a solve is still pending (advance it to its end first)")
+        inputs = self._window()
+        self._pending = [inputs, self._solve_steps(*inputs), 0]
+        self._last_solve = float(self._t[-1])
+
+    def advance(self, passes: int | None) -> Solve | None:
+        """Run up to ``passes`` RTS passes of the pending solve (None: all that are left);
+        returns its :class:`Solve` once applied, else None."""
+        n = 0
+        while passes is None or n < passes:
+            try:
+                next(self._pending[1])
+            except StopIteration as done:
+                self._pending = None
+                return done.value
+            self._pending[2] += 1
+            n += 1
+        return None
+
+    def __getstate__(self):
+        """A pending solve is pickled as its inputs and the passes it has run (a generator
+        does not pickle); :meth:`__setstate__` runs those passes again, so a restored
+        solver goes on exactly as the original (the estimators' ``snapshot``)."""
+        state = self.__dict__.copy()
+        if self._pending is not None:
+            state["_pending"] = [self._pending[0], None, self._pending[2]]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if self._pending is not None:
+            inputs, _, done = self._pending
+            steps = self._solve_steps(*inputs)
+            for _ in range(done):
+                next(steps)
+            self._pending = [inputs, steps, done]
+
+    def _window(self):
+        """The pending solve's inputs, taken at the newest sample k: (a, k, times, Z, warm
+        start, prior (m0, P0), the last solution or None)."""
         t = np.array(self._t)
         k = self.newest
         a = self._base + int(np.searchsorted(t, t[-1] - self.window_s, "left"))
@@ -241,38 +319,79 @@ class FixedLagSolver:
         warm = kin.unwrap_state(self._ext[a - self._base:])
         tt = t[a - self._base:]
         ZZ = np.array(self._z[a - self._base:])
+        return a, k, tt, ZZ, warm, (m0, P0), self._sol
+
+    def _solve_steps(self, a, k, tt, ZZ, warm, prior, last):
+        """Steps 3-5 of the module doc as a generator of RTS passes; at its end the solution
+        is applied (:meth:`_apply`) and the :class:`Solve` returned."""
+        md = self.single
+        m0, P0 = prior
         F = md.F_steps(tt)
-        sols = [ieks(md, tt, ZZ, warm, m0, P0,
-                     self.warm_iterations if self._sol is not None else self.iterations, F=F)]
-        if (self._sol is not None and self.hold_start
-                and not sols[0][2] / len(tt) <= HOLD_FALLBACK * self._sol[3]):
+        sols = [(yield from ieks_steps(md, tt, ZZ, warm, m0, P0,
+                                       self.warm_iterations if last is not None else self.iterations,
+                                       F=F))]
+        if (last is not None and self.hold_start
+                and not sols[0][2] / len(tt) <= HOLD_FALLBACK * last[3]):
             # the bridge went astray: the previous solution with its last state held still
             # over the new samples instead
-            sa, SX = self._sol[:2]
+            sa, SX = last[:2]
             n_old = sa + len(SX) - a
             hold = warm.copy()
             hold[n_old:] = warm[n_old - 1]
             hold[n_old:, list(kin.RATE_INDICES)] = 0.0
-            sols.append(ieks(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F))
-            self.n_hold_fallbacks += 1
+            sols.append((yield from ieks_steps(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F)))
         # neutral splits of the best warm *fit*: its new second already follows the data
         fit = min(sols, key=lambda s: s[2])[0]
-        sols += [ieks(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0, self.iterations, F=F)
-                 for c in self.split_starts]
+        for c in self.split_starts:
+            sols.append((yield from ieks_steps(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0,
+                                               self.iterations, F=F)))
         J, means, covs = distinct_minima(sols, self.merge_tol)
         j_mixture = J[0] / len(tt)       # the hold fallback compares costs under one Q
-        J, means, covs = refine_under_regimes(md, self.model.regimes, tt, ZZ, (J, means, covs),
-                                              m0, P0, F, self.regime_rounds,
-                                              self.regime_iterations, self.merge_tol)
+        J, means, covs = yield from refine_steps(md, self.model.regimes, tt, ZZ, (J, means, covs),
+                                                 m0, P0, F, self.regime_rounds,
+                                                 self.regime_iterations, self.merge_tol)
         w, band_w = minima_weights(J), minima_weights(J, self.band_temperature)
-        best = kin.wrap_state(means[0])      # the lowest-J minimum
-        self._sol = (a, best, covs[0], j_mixture)
-        self._last_solve = float(t[-1])
-        # the bridging C-EKF continues from the new solution's end
-        self._ekf.x, self._ekf.P = best[-1].copy(), covs[0][-1].copy()
-        for j in range(a, k + 1):          # the solution replaces the bridge's states
-            self._ext[j - self._base] = best[j - a]
+        # (after the last pass: running a restored solve's passes again repeats nothing else)
+        self.n_hold_fallbacks += len(sols) - 1 - len(self.split_starts)
+        self._apply(a, k, kin.wrap_state(means[0]), covs[0], j_mixture)
         return Solve(a, k, w, band_w, means, covs)
+
+    def _apply(self, a, k, best, cov, j_mixture) -> None:
+        """The solution over [a, k] (its best minimum ``best``, ``cov``) becomes the next
+        solve's start and replaces the bridge's states there; the bridging C-EKF continues
+        from its end and is stepped again over the samples after k (those received while
+        the solve was pending; none for a solve run at once)."""
+        b = self._base
+        self._sol = (a, best, cov, j_mixture)
+        self._ekf.set_state(best[-1].copy(), cov[-1].copy(), self._t[k - b])
+        for j in range(a, k + 1):
+            self._ext[j - b] = best[j - a]
+        for j, est in self._step_again(self._ekf, k):
+            self._ext[j - b], self._ll[j - b] = est.mean, est.loglik
+            self.latest = est
+
+    def _step_again(self, e: CEKF, k: int):
+        """Step the bridging C-EKF ``e`` (its state that of sample k) over the buffered
+        samples after k, as :meth:`receive` did (no posture update at a sample where the
+        next solve is due): yields (j, estimate) per sample."""
+        b = self._base
+        t_k = self._t[k - b]
+        for j in range(k + 1, self.newest + 1):
+            t = self._t[j - b]
+            est = e.step(self._z[j - b], t)
+            if self._bridge_posture is not None and t - t_k < self.every_s - 1e-9:
+                est = self._posture_update(e, est)
+            yield j, est
+
+    def carried(self, mean, cov, k: int) -> Estimate:
+        """Moments (mean, cov) of sample k carried to the newest sample by a bridging C-EKF
+        over the samples after k (a sliced solve's answer where it ends after its window)."""
+        e = CEKF(self.single, backend="numpy")
+        e.set_state(mean, cov, self._t[k - self._base])
+        est = None
+        for _, est in self._step_again(e, k):
+            pass
+        return est
 
     def settle(self, solve: Solve, answered_through: int) -> None:
         """The samples before ``answered_through`` are answered; drop what no later window
@@ -307,16 +426,31 @@ class FixedLagSmoother:
         return self.solver.n_hold_fallbacks
 
     def push(self, z, time: float) -> list[Estimate]:
-        """Add one sample; returns the answers that became final (oldest first)."""
-        if not self.solver.receive(z, time).solve_due:
-            return []
-        return self._answer(self.solver.solve(), final=False)
+        """Add one sample; returns the answers that became final (oldest first): those of
+        a pending solve that ends here (``fit_passes`` > 0), then those of a solve due
+        here that runs whole (``fit_passes`` = 0)."""
+        sv = self.solver
+        due = sv.receive(z, time).solve_due
+        out = []
+        if sv.pending:
+            sol = sv.advance(None if due else sv.fit_passes)
+            if sol is not None:
+                out += self._answer(sol, final=False)
+        if due:
+            sv.begin()
+            sol = sv.advance(sv.fit_passes or None)
+            if sol is not None:
+                out += self._answer(sol, final=False)
+        return out
 
     def flush(self) -> list[Estimate]:
-        """Answer every sample still waiting (a last solve at the newest sample)."""
-        if not self.solver.waiting():
-            return []
-        return self._answer(self.solver.solve(), final=True)
+        """Answer every sample still waiting (a pending solve finished, then a last solve
+        at the newest sample)."""
+        sv = self.solver
+        out = self._answer(sv.advance(None), final=False) if sv.pending else []
+        if sv.waiting():
+            out += self._answer(sv.solve(), final=True)
+        return out
 
     def smooth(self, time, Z, progress=None) -> FilterResult:
         """Run over a whole recording as if it streamed in; the result holds each
@@ -335,7 +469,7 @@ class FixedLagSmoother:
         """Estimates for the waiting samples [answered, due) from the minima of ``sol``
         (the mixture's moments, as map-smoother's), then settle the solver."""
         sv = self.solver
-        due = sol.end + 1 if final else sv.due_through(self.lag_s)
+        due = sol.end + 1 if final else sv.due_through(self.lag_s, sol.end)
         a = sol.start
         sel = slice(sv.answered - a, due - a)
         mean, cov, minor = mixture_moments(sol.weights, sol.means[:, sel], sol.covs[:, sel],

@@ -133,6 +133,12 @@ class EKF(OnlineFilter):
                                                  m.jacobian(self.x)[0], m.R_diag)
         self.x = kin.wrap_state(self.x)
 
+    def set_state(self, x, P, time: float) -> None:
+        """Make (x (6,), P (6, 6)) the filter's estimate of the sample at ``time``: the next
+        :meth:`step` predicts from it (the fixed-lag solver restarts its bridge this way)."""
+        self.x, self.P = np.asarray(x, float), np.asarray(P, float)
+        self._last_time = float(time)
+
     def predict(self, dt):
         """The reference's prediction over ``dt`` (NumPy): x <- F x (wrapped; projected
         into C for the C-EKF), P <- F P F^T + Q."""

@@ -54,7 +54,7 @@ from ..model.limb import LimbModel
 from ..registry import register
 from .rbpf import RBPFSettings, RBPFSmoother, mixture_result
 from .results import FilterResult
-from .smoothing import ieks, neutral_split_start, smoother_prior
+from .smoothing import drain, ieks, ieks_steps, neutral_split_start, smoother_prior
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
@@ -109,10 +109,21 @@ def refine_under_regimes(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
     set.  The search for the minima stays under one Q.
 
     Evidence: docs/negative-results.md ("The regime refinement")."""
+    return drain(refine_steps(model, regimes, time, Z, minima, m0, P0, F, rounds, iterations,
+                              merge_tol))
+
+
+def refine_steps(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
+                 rounds: int = REGIME_ROUNDS, iterations: int = REGIME_ITERATIONS,
+                 merge_tol: float = 0.02):
+    """:func:`refine_under_regimes` as a generator of RTS passes
+    (:func:`~limbkin.estimators.smoothing.ieks_steps`); returns its (J, means, covs)."""
     for _ in range(int(rounds)):
         q = regimes.posterior_q(minima[1][0])
-        minima = distinct_minima([ieks(model, time, Z, X, m0, P0, iterations, q=q, F=F)
-                                  for X in minima[1]], merge_tol)
+        fits = []
+        for X in minima[1]:
+            fits.append((yield from ieks_steps(model, time, Z, X, m0, P0, iterations, q=q, F=F)))
+        minima = distinct_minima(fits, merge_tol)
     return minima
 
 

@@ -19,6 +19,12 @@ solves' search over splits corrects: ``refit-rbpf`` gates the RBPF by the solves
 two answers miss their bands in episodes the other does not share, so ``refit-pool``
 reports their equal-weight pool, whose band widens by their disagreement.
 
+With ``fit_passes`` > 0 the solves are sliced (:mod:`~limbkin.estimators.fixedlag`,
+"Sliced solves"): a solve due at sample k runs ``fit_passes`` RTS passes per sample, and
+where it ends, some samples later, its mixture's moments at k carried to that sample by a
+bridging C-EKF are the answer (and what ``refit-rbpf`` gates on); no sample waits for a
+whole solve, at some cost in accuracy (docs/negative-results.md, "Sliced solves").
+
 On a linear-Gaussian model (no bounds reached, no regimes) both kinds of answer are the
 Kalman filter's.  Reported covariances are scaled by each method's sd factors
 (:mod:`limbkin.calibration.sd_factors`).
@@ -52,7 +58,8 @@ RBPF_PARTICLES = 512
 @dataclass(frozen=True)
 class RefitSettings(SolveSettings):
     """``refit-filter``'s options: the solve's (a solve every ``every_s`` = 0.5 s; no lag,
-    and the bridge always takes the posture prior) and the sd factors (``calibrated_sd``, or
+    the bridge always takes the posture prior; ``fit_passes`` slices the solves, module
+    doc) and the sd factors (``calibrated_sd``, or
     ``sd_factors`` given explicitly)."""
 
     every_s: float = EVERY_S
@@ -112,16 +119,40 @@ class RefitFilter(OnlineFilter):
         return self.solver.n_hold_fallbacks
 
     def answer(self, z, time) -> RefitAnswer:
-        """The sample through the solver: a solve where one is due (the bridge restarts
-        from its best minimum), else the bridge's estimate."""
-        step = self.solver.receive(z, time)
-        if not step.solve_due:
-            return RefitAnswer(step.estimate, False, step.estimate.mean, step.estimate.cov, self._minor)
-        sol = self.solver.solve()
+        """The sample through the solver: where a solve ends at this sample, its mixture's
+        moments there (the bridge restarts from its best minimum); where a pending sliced
+        solve ends (``fit_passes`` > 0, its window ending some samples ago), the bridge
+        restarted from it and stepped again up to this sample; else the bridge's estimate.
+        The last solve's minor-mode mass goes with the bridge's answers."""
+        sv = self.solver
+        due = sv.receive(z, time).solve_due
+        solved = None                  # (solve, its moments at its newest sample)
+        if sv.pending:
+            sol = sv.advance(None if due else sv.fit_passes)
+            if sol is not None:
+                solved = (sol, self._settle(sol))
+        if due:
+            sv.begin()
+            sol = sv.advance(sv.fit_passes or None)
+            if sol is not None:
+                solved = (sol, self._settle(sol))
+        est = sv.latest
+        if solved is None:
+            return RefitAnswer(est, False, est.mean, est.cov, self._minor)
+        sol, (mean, cov) = solved
+        if sol.end < sv.newest:          # carried from the solve's newest sample to this one
+            c = sv.carried(mean, cov, sol.end)
+            mean, cov = c.mean, c.cov
+        return RefitAnswer(est, True, mean, cov, self._minor)
+
+    def _settle(self, sol):
+        """A solve applied at this sample: its minor-mode mass at its newest sample is the
+        answers' from now on, and every sample so far is answered; returns its mixture's
+        (mean, cov) there."""
         mean, cov, self._minor = sol.moments_at_newest()
-        self.solver.settle(sol, sol.end + 1)
+        self.solver.settle(sol, self.solver.newest + 1)
         self.n_solves += 1
-        return RefitAnswer(step.estimate, True, mean, cov, self._minor)
+        return mean, cov
 
     def _initialise(self, z, time) -> Estimate:
         return self._report(self.answer(z, time), time)

@@ -349,19 +349,39 @@ def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
     ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand
     (callers fitting several starts or paths on one recording compute them once).
     """
+    return drain(ieks_steps(model, time, Z, X_init, m0, P0, iterations, damping, q, F))
+
+
+def ieks_steps(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
+               damping: float = 1.0, q=None, F=None):
+    """:func:`ieks` as a generator that yields after each RTS pass (``iterations`` + 1 of
+    them) and returns its (X, P, J): a caller can spread one fit over several calls
+    (:func:`drain` runs it at once)."""
     X = np.array(X_init, float)
     F = model.F_steps(time) if F is None else F
     J = map_cost(model, time, Z, X, m0, P0, q, F)
     lam = damping
     for _ in range(iterations):
         Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q, F, covariances=False)
+        yield
         Jn = map_cost(model, time, Z, Xn, m0, P0, q, F)
         if Jn < J:
             X, J, lam = Xn, Jn, lam / 3.0
         else:
             lam *= 5.0
     _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q, F)
+    yield
     return X, P, J
+
+
+def drain(steps):
+    """Run a generator of steps (:func:`ieks_steps` and the fits built on it) to its end;
+    returns its return value."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
 
 
 def neutral_split_start(model: LimbModel, X, phi1: float):
