@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import os
 import shlex
 import shutil
 import signal
@@ -91,8 +92,10 @@ class CheckFailed(Exception):
 @dataclass
 class Stage:
     """One timed stage: its name, wall and CPU seconds (all its processes), the peak of
-    their resident memory summed (MiB; None when not measured), the lines it printed and
-    the number of processes it ran."""
+    their resident memory summed (MiB; None when not measured), the lines it printed, the
+    number of processes it ran, the peak of its first process alone (the CLI's own; MiB)
+    and the CPU seconds the machine's other processes used meanwhile (the load it shared
+    the cores with)."""
 
     name: str
     wall_s: float
@@ -100,6 +103,8 @@ class Stage:
     peak_mib: float | None
     printed: list = field(default_factory=list)
     processes: int = 1
+    root_peak_mib: float | None = None
+    others_cpu_s: float | None = None
 
 
 @dataclass
@@ -188,6 +193,7 @@ class Sampler:
         self.period = period
         self.cpu = {}
         self.peak_rss = 0
+        self.root_rss = 0
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._loop, daemon=True)
         self.thread.start()
@@ -206,17 +212,29 @@ class Sampler:
                     with p.oneshot():
                         c = p.cpu_times()
                         self.cpu[p.pid] = c.user + c.system
-                        rss += p.memory_info().rss
+                        m = p.memory_info().rss
+                        rss += m
+                        if p.pid == self.root.pid:
+                            self.root_rss = max(self.root_rss, m)
                 except psutil.Error:
                     continue
             self.peak_rss = max(self.peak_rss, rss)
             self.stop.wait(self.period)
 
-    def close(self) -> tuple[float, float, int]:
-        """Stop sampling; (CPU seconds of all processes, peak summed RSS MiB, processes seen)."""
+    def close(self) -> tuple[float, float, int, float]:
+        """Stop sampling; (CPU seconds of all processes, peak summed RSS MiB, processes
+        seen, peak RSS MiB of the first process alone)."""
         self.stop.set()
         self.thread.join()
-        return sum(self.cpu.values()), self.peak_rss / 2**20, len(self.cpu)
+        return sum(self.cpu.values()), self.peak_rss / 2**20, len(self.cpu), self.root_rss / 2**20
+
+
+def busy_cpu_s() -> float:
+    """CPU seconds the whole machine has spent busy (all processes) since boot."""
+    import psutil
+
+    c = psutil.cpu_times()
+    return sum(getattr(c, f, 0.0) for f in ("user", "nice", "system", "irq", "softirq", "steal"))
 
 
 def run_stage(name: str, args: list, log_dir: Path) -> Stage:
@@ -228,19 +246,19 @@ def run_stage(name: str, args: list, log_dir: Path) -> Stage:
 
     out, err = log_dir / f"{name}.stdout", log_dir / f"{name}.stderr"
     cmd = [sys.executable, "-m", "limbkin", *map(str, args)]
-    t0 = time.perf_counter()
+    t0, busy0 = time.perf_counter(), busy_cpu_s()
     with open(out, "wb") as fo, open(err, "wb") as fe:
         proc = subprocess.Popen(cmd, stdout=fo, stderr=fe, stdin=subprocess.DEVNULL)
         sampler = Sampler(proc.pid)
         proc.wait()
-        cpu, peak, n_proc = sampler.close()
-    wall = time.perf_counter() - t0
+        cpu, peak, n_proc, root_peak = sampler.close()
+    wall, busy = time.perf_counter() - t0, busy_cpu_s() - busy0
     if proc.returncode != 0:
         lines = [ln for ln in err.read_text(errors="replace").splitlines() if ln.strip()]
         raise CheckFailed(f"limbkin {name} exited with {proc.returncode}: "
                           f"{lines[-1] if lines else '(no error output)'}")
     printed = [ln for ln in out.read_text().splitlines() if ln.strip()]
-    return Stage(name, wall, cpu, peak, printed, n_proc)
+    return Stage(name, wall, cpu, peak, printed, n_proc, root_peak, max(0.0, busy - cpu))
 
 
 def count_output(out: Path) -> dict:
@@ -335,12 +353,13 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
     log = workdir / "logs"
     log.mkdir(parents=True)
     stages = []
-    t0 = time.perf_counter()
-    c0 = time.process_time()
+    t0, c0, busy0 = time.perf_counter(), time.process_time(), busy_cpu_s()
     week = simulate_week(workdir, days, hours, first, seed)
-    stages.append(Stage("simulate", time.perf_counter() - t0, time.process_time() - c0, None,
+    cpu = time.process_time() - c0
+    stages.append(Stage("simulate", time.perf_counter() - t0, cpu, None,
                         [f"wrote {week.csv.name} ({sum(week.rows.values()):,} samples, "
-                         f"{week.csv.stat().st_size / 1e6:.1f} MB)"]))
+                         f"{week.csv.stat().st_size / 1e6:.1f} MB)"],
+                        others_cpu_s=max(0.0, busy_cpu_s() - busy0 - cpu)))
     out, summary, report = workdir / "out", workdir / "summary.parquet", workdir / "report.html"
     batch_args = ["batch", week.csv, "--layout", LAYOUT, "--mode", MODE, "--method", METHOD,
                   "--workers", workers, "--wearer", WEARER, "--start", start_iso(first),
@@ -370,7 +389,8 @@ def figure_lines(r: dict) -> list[str]:
         mem = (f", peak {s.peak_mib:,.0f} MiB (summed over {s.processes} "
                f"process{'es' if s.processes != 1 else ''})"
                if s.peak_mib is not None else "")
-        lines.append(f"{s.name}: {s.wall_s:.1f} s wall, {s.cpu_s:.1f} s CPU{mem}")
+        lines.append(f"{s.name}: {s.wall_s:.1f} s wall, {s.cpu_s:.1f} s CPU{mem}; other "
+                     f"processes {s.others_cpu_s:.1f} s CPU meanwhile")
     lines.append(f"batch: {b.wall_s / r['data_s']:.5f} s wall per s of data on {r['workers']} "
                  f"workers, {b.cpu_s / r['data_s']:.5f} s CPU per s of data (all processes), "
                  f"{r['parts']} parts")
@@ -393,7 +413,9 @@ def markdown(r: dict, header: str) -> str:
     stage_rows = []
     for s in r["stages"]:
         mem = f"{s.peak_mib:,.0f}" if s.peak_mib is not None else "—"
-        stage_rows.append(f"| {s.name} | {s.wall_s:.1f} | {s.cpu_s:.1f} | {mem} |")
+        own = f"{s.root_peak_mib:,.0f}" if s.root_peak_mib is not None else "—"
+        stage_rows.append(f"| {s.name} | {s.wall_s:.1f} | {s.cpu_s:.1f} | {mem} | {own} | "
+                          f"{s.others_cpu_s:.1f} |")
     cli = "\n".join(f"    {ln}" for s in r["stages"] for ln in s.printed)
     args = ["limbkin", *("WORK/" + Path(a).name if isinstance(a, Path) else str(a)
                          for a in r["batch_args"])]
@@ -416,8 +438,7 @@ def markdown(r: dict, header: str) -> str:
         "`../shared/data/arm_motion` are not used: the simulator's path for them "
         "(`limbkin.simulate.human.chain`) strings them into continuous activity with "
         "holds of 0.3–1.5 s and has no long rests, and interleaving them with rests would "
-        "be new motion invented here; they also hold only about half an hour of distinct "
-        "motion, so a week's moving time would repeat each trial many times.",
+        "be new motion invented here. " + human_note(r),
         "",
         "**One recording for the week.** `limbkin batch` takes one recording per wearer "
         "(a wearer is a file's stem, `--wearer` names the wearer of a single file, and an "
@@ -425,8 +446,7 @@ def markdown(r: dict, header: str) -> str:
         "file), so a wearer's daily files cannot go into one wearer's partitions. The "
         "driver therefore writes the week day by day into one CSV whose clock starts at the "
         f"first day's {WAKE_HOUR:02d}:00 (`--start`), the time stamps jumping over each "
-        "night; the screening takes each night as a gap and restarts the estimate there "
-        "(one `restart` flag each morning).",
+        f"night. {night_note(r)}",
         "",
         "**Why `c-ekf`.** The recommended methods compute, per second of data on one core "
         "(`python benchmarks/bench.py --recommended --quick`, figures of issue 25, not "
@@ -442,8 +462,9 @@ def markdown(r: dict, header: str) -> str:
         "",
         "## Costs",
         "",
-        "| stage | wall s | CPU s | peak MiB |",
-        "|---|---|---|---|",
+        "| stage | wall s | CPU s | peak MiB, all its processes | peak MiB, the CLI process | "
+        "other processes' CPU s meanwhile |",
+        "|---|---|---|---|---|---|",
         *stage_rows,
         "",
         f"* batch: **{b.wall_s / week_s:.5f} s of wall time per second of data** on "
@@ -459,8 +480,14 @@ def markdown(r: dict, header: str) -> str:
         "* CPU and peak memory of a CLI stage are sampled every 0.2 s over its process and "
         "all its descendants (the batch's Dask workers and their helpers, "
         f"{st['batch'].processes} processes in all): CPU summed over them, memory the peak "
-        "of their resident sets summed. `simulate` ran in the driver's own process (its "
-        "CPU; no memory figure).",
+        "of their resident sets summed; the CLI process's own peak beside it (for the "
+        f"batch, the client that reads the whole recording: "
+        f"{st['batch'].root_peak_mib:,.0f} MiB, {st['batch'].root_peak_mib * 2**20 / r['samples']:,.0f} B "
+        "per sample of it, the interpreter's own included; `limbkin.io.read_recording` holds "
+        "every cell as text while it parses). `simulate` ran in the driver's own process (its CPU; no memory "
+        f"figure). The machine ({os.cpu_count()} cores) was not reserved: the last column is "
+        "the CPU the machine's other processes used during the stage (psutil's busy time "
+        "less the stage's own), the share of the cores the stage did not have.",
         "",
         "The commands (`WORK` the work folder):",
         "",
@@ -490,6 +517,34 @@ def markdown(r: dict, header: str) -> str:
         contrast(r),
         "",
     ])
+
+
+def night_note(r: dict) -> str:
+    """What the batch did at the nights, from the chunk length and the restart flags."""
+    restarts = int(r["table"]["n_flagged_restart"].sum())
+    chunk_s = r["chunk_hours"] * 3600
+    aligned = abs(86400 / chunk_s - round(86400 / chunk_s)) < 1e-9
+    how = ("A day is a whole number of chunks, so every morning begins a chunk, estimated "
+           "from the prior with no samples before it inside its warm-up" if aligned else
+           "A chunk whose run spans a night restarts the estimate from the prior at its "
+           "morning (the step is far beyond `--max-gap`)")
+    return f"{how}; the week's parts carry {restarts} `restart` flag{'s' if restarts != 1 else ''}."
+
+
+def human_note(r: dict) -> str:
+    """How much real human motion there is against the week's moving time."""
+    from limbkin.errors import InputError
+    from limbkin.simulate import human
+
+    moving_h = sum(float(x["move_min"]) for x in r["week"].truth_rows.values()) / 60
+    try:
+        trials = human.trials()
+    except InputError:
+        return f"The week's true motion moves for {moving_h:.1f} h."
+    total_min = sum(float(t.time[-1]) for t in trials) / 60
+    return (f"They hold {len(trials)} trials, {total_min:.0f} minutes of motion in all, and "
+            f"the week's true motion moves for {moving_h:.1f} h: each trial would recur about "
+            f"{moving_h * 60 / total_min:.1f} times.")
 
 
 def contrast(r: dict) -> str:
