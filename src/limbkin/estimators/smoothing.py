@@ -46,7 +46,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..model import exact, kinematics as kin
+from ..model import exact
 from ..model.limb import LimbModel
 from .gaussian import sandwich
 
