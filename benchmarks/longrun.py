@@ -9,8 +9,9 @@ block's end, the NaN count, and the angles' mean absolute error; then the first 
 blocks side by side: memory must stay flat, the time per sample flat, no NaN, and the
 error on the last block as on the first.
 
-``--hours 168`` is the week (about 30 M samples); the default is one hour.  The one-hour
-run is also a CI test (tests/health/test_longrun.py).
+``--hours 168`` is the week (about 30 M samples); the default is one hour.  Four minutes of
+it are a CI test (tests/health/test_longrun.py): the hour takes about 10 minutes of a core
+lagged and 20 online, more than CI can give it.
 """
 from __future__ import annotations
 
