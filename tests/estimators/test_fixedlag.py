@@ -18,7 +18,7 @@ from limbkin.model.regimes import HUMAN
 from limbkin.simulate import simulate
 
 from helpers.linear import KAPPA, X0, gyro_model, simulate_linear
-from helpers.runs import check_rejects_bad_samples, split_runs
+from helpers.runs import check_rejects_bad_samples, count_rts_passes, split_runs
 from helpers.textbook import loose_box, textbook_rts
 
 
@@ -244,21 +244,6 @@ def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
     assert np.mean(np.abs(wrap_angle(res.mean[:, 0] - truth[:, 0]))) / np.ptp(truth[:, 0]) <= 0.10
 
 
-def _pass_counter(monkeypatch):
-    """Count the RTS passes the fits run (a spy around the real rts_smooth)."""
-    from limbkin.estimators import smoothing
-
-    calls = [0]
-    real = smoothing.rts_smooth
-
-    def counted(*a, **k):
-        calls[0] += 1
-        return real(*a, **k)
-
-    monkeypatch.setattr(smoothing, "rts_smooth", counted)
-    return calls
-
-
 @pytest.mark.parametrize("passes", [2, 5])
 def test_sliced_solves_give_the_same_answers_a_few_samples_later(passes, monkeypatch):
     """fit_passes > 0: each push runs at most that many RTS passes, and the answers are the
@@ -279,7 +264,7 @@ def test_sliced_solves_give_the_same_answers_a_few_samples_later(passes, monkeyp
         given += [(len(rec.time), e) for e in f.flush()]
         return given, np.array(per_push)
 
-    calls = _pass_counter(monkeypatch)
+    calls = count_rts_passes(monkeypatch)
     sync, sync_passes = run()
     sliced, sliced_passes = run(fit_passes=passes)
     assert len(sliced) == len(sync) == len(rec.time)

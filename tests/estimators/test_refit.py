@@ -20,7 +20,7 @@ from limbkin.model.regimes import HUMAN, HUMAN_REVERTING
 from limbkin.simulate import simulate
 
 from helpers.linear import KAPPA, X0, gyro_model, simulate_linear, textbook_kalman
-from helpers.runs import MU, SD, check_rejects_bad_samples, posture_rows, split_runs
+from helpers.runs import MU, SD, check_rejects_bad_samples, count_rts_passes, posture_rows, split_runs
 from helpers.textbook import loose_box
 
 def sd_table(transition, method):
@@ -390,19 +390,10 @@ def test_sliced_refit_answers_every_sample_at_once_within_its_passes(monkeypatch
     """fit_passes > 0: one answer per sample, no push runs more than fit_passes RTS passes
     (the solves finish before the next is due), and with passes enough for a whole solve the
     answers are the synchronous ones bit for bit."""
-    from limbkin.estimators import smoothing
-
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     rec = simulate(LimbModel.preset("I2A"), 8.0, 50.0, seed=4, motion="reaching")
     kw = dict(every_s=0.5, fit_window_s=4.0)
-    calls = [0]
-    real = smoothing.rts_smooth
-
-    def counted(*a, **k):
-        calls[0] += 1
-        return real(*a, **k)
-
-    monkeypatch.setattr(smoothing, "rts_smooth", counted)
+    calls = count_rts_passes(monkeypatch)
 
     def run(**extra):
         f = RefitPool(model, 64, **kw, **extra)

@@ -1,5 +1,6 @@
 """Shared runs and fixtures of the estimator tests: I2A runs split by method, the streaming
-estimators' bad-sample check, the posture prior of the tests and its rows, a two-regime table."""
+estimators' bad-sample check, the posture prior of the tests and its rows, a two-regime
+table, a count of the fits' RTS passes."""
 import numpy as np
 import pytest
 
@@ -54,3 +55,20 @@ def posture_rows(mu, sd):
 
 TWO = Regimes(q=(((1e-8, 1e-5, 0.01), (1e-6, 1e-3, 4.0)), ((2e-8, 2e-5, 0.02), (2e-6, 2e-3, 9.0))),
               switch=(((0.95, 0.05), (0.1, 0.9)), ((0.9, 0.1), (0.2, 0.8))))
+
+
+def count_rts_passes(monkeypatch) -> list:
+    """Count the RTS passes the fits run from now on: a spy around the real
+    :func:`limbkin.estimators.smoothing.rts_smooth` (it still runs); returns the one-item
+    list whose value the calls increment."""
+    from limbkin.estimators import smoothing
+
+    calls = [0]
+    real = smoothing.rts_smooth
+
+    def counted(*a, **k):
+        calls[0] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(smoothing, "rts_smooth", counted)
+    return calls

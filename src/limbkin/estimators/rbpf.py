@@ -109,11 +109,9 @@ def _update_kernel(P, H, y, Rk, dm, ll):
 def _observe_update_kernel(m, P, z, ok, Rk, kind, seg, dist, L, g, lo, hi, ll):
     """Per particle, the EKF update by the data: h and H at the particle's mean
     (:func:`limbkin.model.exact.observe`), the innovation z - h over the channels ``ok``
-    (indices of the finite entries of z), the Joseph-form update of P[p]
-    (:func:`joseph_update`; ll[p] its log N(y; 0, S)), and the mean moved by K y, its angles
-    wrapped and projected into the box -- :meth:`RBPF._ekf_update`'s NumPy sequence, the
-    same operations on the same numbers."""
-    n = m.shape[0]
+    (indices of the finite entries of z), then :func:`_update_particle` (ll[p] the
+    innovation's log N(y; 0, S)) -- :meth:`RBPF._ekf_update`'s NumPy sequence, the same
+    operations on the same numbers."""
     hv_len = 0
     for s in range(kind.shape[0]):
         hv_len += 1 if kind[s] == 1 else 2
@@ -122,58 +120,53 @@ def _observe_update_kernel(m, P, z, ok, Rk, kind, seg, dist, L, g, lo, hi, ll):
     Hf = np.empty((hv_len, 6))
     Hk = np.empty((mm, 6))
     y = np.empty(mm)
-    dm = np.empty(6)
-    PHt = np.empty((6, mm))
-    S = np.empty((mm, mm))
-    C = np.empty((mm, mm))
-    K = np.empty((6, mm))
-    A = np.empty((6, 6))
-    T = np.empty((6, 6))
-    vv = np.empty(mm)
-    for p in range(n):
+    work = _update_scratch(mm)
+    for p in range(m.shape[0]):
         exact.observe(m[p], kind, seg, dist, L, g, hv, Hf)
         for r in range(mm):
             y[r] = z[ok[r]] - hv[ok[r]]
             for i in range(6):
                 Hk[r, i] = Hf[ok[r], i]
-        ll[p] = joseph_update(P[p], Hk, y, Rk, dm, PHt, S, C, K, A, T, vv)
-        _move_mean(m[p], dm, lo, hi)
+        ll[p] = _update_particle(m[p], P[p], Hk, y, Rk, lo, hi, work)
 
 
 @njit(cache=True, nogil=True)
 def _posture_update_kernel(m, P, ang, mu, var, lo, hi, ll):
     """Per particle, the EKF update by the posture prior's pseudo-observations
-    phi_k = mu_k (variances ``var``, residuals wrapped): :func:`_observe_update_kernel`'s
-    update with H picking the angles ``ang``."""
-    n = m.shape[0]
+    phi_k = mu_k (variances ``var``, residuals wrapped): :func:`_update_particle` with H
+    picking the angles ``ang``."""
     k = ang.shape[0]
     H = np.zeros((k, 6))
     for r in range(k):
         H[r, ang[r]] = 1.0
     y = np.empty(k)
-    dm = np.empty(6)
-    PHt = np.empty((6, k))
-    S = np.empty((k, k))
-    C = np.empty((k, k))
-    K = np.empty((6, k))
-    A = np.empty((6, 6))
-    T = np.empty((6, 6))
-    vv = np.empty(k)
-    for p in range(n):
+    work = _update_scratch(k)
+    for p in range(m.shape[0]):
         for r in range(k):
             y[r] = exact.wrap(mu[r] - m[p, ang[r]])
-        ll[p] = joseph_update(P[p], H, y, var, dm, PHt, S, C, K, A, T, vv)
-        _move_mean(m[p], dm, lo, hi)
+        ll[p] = _update_particle(m[p], P[p], H, y, var, lo, hi, work)
+
+
+@njit(cache=True, nogil=True)
+def _update_scratch(m):
+    """The work arrays of :func:`_update_particle` for m channels."""
+    return (np.empty(6), np.empty((6, m)), np.empty((m, m)), np.empty((m, m)), np.empty((6, m)),
+            np.empty((6, 6)), np.empty((6, 6)), np.empty(m))
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _move_mean(x, dm, lo, hi):
-    """In place x <- project(wrap_state(x + dm)) (the NumPy path's order)."""
+def _update_particle(x, P, H, y, Rk, lo, hi, work):
+    """One particle's Joseph-form update (:func:`joseph_update`, P in place) and its mean
+    moved in place, x <- project(wrap_state(x + K y)) (the NumPy path's order); returns
+    log N(y; 0, S)."""
+    dm, PHt, S, C, K, A, T, vv = work
+    ll = joseph_update(P, H, y, Rk, dm, PHt, S, C, K, A, T, vv)
     for i in range(6):
         x[i] = x[i] + dm[i]
     x[0] = exact.wrap(x[0])
     x[3] = exact.wrap(x[3])
     exact.project_into(x, lo, hi)
+    return ll
 
 
 def mixture_result(method: str, time, w, means, covs, fwd: FilterResult, sd_scale,
