@@ -327,9 +327,10 @@ class FixedLagSolver:
         md = self.single
         m0, P0 = prior
         F = md.F_steps(tt)
+        cov = self.regime_rounds == 0     # else the refinement refits every minimum
         sols = [(yield from ieks_steps(md, tt, ZZ, warm, m0, P0,
                                        self.warm_iterations if last is not None else self.iterations,
-                                       F=F))]
+                                       F=F, covariance=cov))]
         if (last is not None and self.hold_start
                 and not sols[0][2] / len(tt) <= HOLD_FALLBACK * last[3]):
             # the bridge went astray: the previous solution with its last state held still
@@ -339,12 +340,13 @@ class FixedLagSolver:
             hold = warm.copy()
             hold[n_old:] = warm[n_old - 1]
             hold[n_old:, list(kin.RATE_INDICES)] = 0.0
-            sols.append((yield from ieks_steps(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F)))
+            sols.append((yield from ieks_steps(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F,
+                                               covariance=cov)))
         # neutral splits of the best warm *fit*: its new second already follows the data
         fit = min(sols, key=lambda s: s[2])[0]
         for c in self.split_starts:
             sols.append((yield from ieks_steps(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0,
-                                               self.iterations, F=F)))
+                                               self.iterations, F=F, covariance=cov)))
         J, means, covs = distinct_minima(sols, self.merge_tol)
         j_mixture = J[0] / len(tt)       # the hold fallback compares costs under one Q
         J, means, covs = yield from refine_steps(md, self.model.regimes, tt, ZZ, (J, means, covs),

@@ -54,7 +54,7 @@ from ..model.limb import LimbModel
 from ..registry import register
 from .rbpf import RBPFSettings, RBPFSmoother, mixture_result
 from .results import FilterResult
-from .smoothing import drain, ieks, ieks_steps, neutral_split_start, smoother_prior
+from .smoothing import drain, ieks, ieks_steps, laplace_steps, neutral_split_start, smoother_prior
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
@@ -64,8 +64,9 @@ REGIME_ROUNDS, REGIME_ITERATIONS = 1, 5
 
 
 def distinct_minima(solutions, merge_tol: float):
-    """The distinct minima among ``solutions`` [(X (T, 6), P (T, 6, 6), J), ...], lowest J
-    first: returns (J (L,), means (L, T, 6), covs (L, T, 6, 6)).
+    """The distinct minima among ``solutions`` [(X (T, 6), P (T, 6, 6) or None, J), ...],
+    lowest J first: returns (J (L,), means (L, T, 6), covs (L, T, 6, 6), or None where a
+    kept solution came without its P).
 
     By cost, lowest first, a solution is kept unless its phi1 is within ``merge_tol`` rad
     (mean absolute difference) of one already kept (the same minimum reached from two
@@ -78,8 +79,10 @@ def distinct_minima(solutions, merge_tol: float):
         if all(np.mean(np.abs(kin.wrap_angle(X[:, 0] - solutions[j][0][:, 0]))) > merge_tol
                for j in kept):
             kept.append(k)
+    covs = [solutions[k][1] for k in kept]
     return (np.array([solutions[k][2] for k in kept], float),
-            np.array([solutions[k][0] for k in kept]), np.array([solutions[k][1] for k in kept]))
+            np.array([solutions[k][0] for k in kept]),
+            None if any(P is None for P in covs) else np.array(covs))
 
 
 def regime_settings(model: LimbModel, rounds, iterations) -> tuple[int, int]:
@@ -94,7 +97,8 @@ def refine_under_regimes(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
                          rounds: int = REGIME_ROUNDS, iterations: int = REGIME_ITERATIONS,
                          merge_tol: float = 0.02):
     """The regime refinement of ``minima`` (J, means, covs) found under one Q (as
-    :func:`distinct_minima` returns them; returned as they are for ``rounds`` = 0):
+    :func:`distinct_minima` returns them; returned as they are for ``rounds`` = 0, else
+    their covs are not read and may be None):
     ``rounds`` times, each step's own per-step variances from the regimes' posterior along
     the best minimum, q_t = sum_k P(r_t = k | X) q_k (:meth:`Regimes.posterior_q`), and
     every minimum refitted under them (``iterations`` of the IEKS, ``model``'s F and R);
@@ -117,13 +121,20 @@ def refine_steps(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
                  rounds: int = REGIME_ROUNDS, iterations: int = REGIME_ITERATIONS,
                  merge_tol: float = 0.02):
     """:func:`refine_under_regimes` as a generator of RTS passes
-    (:func:`~limbkin.estimators.smoothing.ieks_steps`); returns its (J, means, covs)."""
+    (:func:`~limbkin.estimators.smoothing.ieks_steps`); returns its (J, means, covs).  The
+    Laplace covariances are computed for the distinct minima only (a refit that merges
+    with a better one needs none)."""
     for _ in range(int(rounds)):
         q = regimes.posterior_q(minima[1][0])
         fits = []
         for X in minima[1]:
-            fits.append((yield from ieks_steps(model, time, Z, X, m0, P0, iterations, q=q, F=F)))
-        minima = distinct_minima(fits, merge_tol)
+            fits.append((yield from ieks_steps(model, time, Z, X, m0, P0, iterations, q=q, F=F,
+                                               covariance=False)))
+        J, means, _ = distinct_minima(fits, merge_tol)
+        covs = []
+        for X in means:
+            covs.append((yield from laplace_steps(model, time, Z, X, m0, P0, q, F)))
+        minima = (J, means, np.array(covs))
     return minima
 
 
@@ -187,7 +198,9 @@ class MAPSmoother:
         start0 = kin.unwrap_state(pre.mean)
         starts = [start0] + [neutral_split_start(single, start0, c) for c in self.split_starts]
         F = single.F_steps(time)
-        sols = [ieks(single, time, Z, X0, m0, P0, self.iterations, F=F) for X0 in starts]
+        # the refinement refits every minimum: only without it are these covariances the answer's
+        sols = [ieks(single, time, Z, X0, m0, P0, self.iterations, F=F,
+                     covariance=self.regime_rounds == 0) for X0 in starts]
         J, means, covs = refine_under_regimes(single, md.regimes, time, Z,
                                               distinct_minima(sols, self.merge_tol), m0, P0, F,
                                               self.regime_rounds, self.regime_iterations,

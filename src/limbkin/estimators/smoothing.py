@@ -342,21 +342,24 @@ def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
 
 
 def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
-         damping: float = 1.0, q=None, F=None):
+         damping: float = 1.0, q=None, F=None, covariance: bool = True):
     """Levenberg-Marquardt IEKS from ``X_init``: returns (X, P (T, 6, 6), J).
 
     ``q``: per-step transition variances (T, 6) (row t: step t-1 -> t), else the model's.
     ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand
     (callers fitting several starts or paths on one recording compute them once).
+    ``covariance=False``: P is None and its pass is not run (a caller that keeps only some
+    of its fits computes theirs later, :func:`laplace_steps`).
     """
-    return drain(ieks_steps(model, time, Z, X_init, m0, P0, iterations, damping, q, F))
+    return drain(ieks_steps(model, time, Z, X_init, m0, P0, iterations, damping, q, F,
+                            covariance))
 
 
 def ieks_steps(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
-               damping: float = 1.0, q=None, F=None):
-    """:func:`ieks` as a generator that yields after each RTS pass (``iterations`` + 1 of
-    them) and returns its (X, P, J): a caller can spread one fit over several calls
-    (:func:`drain` runs it at once)."""
+               damping: float = 1.0, q=None, F=None, covariance: bool = True):
+    """:func:`ieks` as a generator that yields after each RTS pass (``iterations``, and one
+    more for the covariance) and returns its (X, P, J): a caller can spread one fit over
+    several calls (:func:`drain` runs it at once)."""
     X = np.array(X_init, float)
     F = model.F_steps(time) if F is None else F
     J = map_cost(model, time, Z, X, m0, P0, q, F)
@@ -369,9 +372,17 @@ def ieks_steps(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
             X, J, lam = Xn, Jn, lam / 3.0
         else:
             lam *= 5.0
+    P = (yield from laplace_steps(model, time, Z, X, m0, P0, q, F)) if covariance else None
+    return X, P, J
+
+
+def laplace_steps(model: LimbModel, time, Z, X, m0, P0, q=None, F=None):
+    """The Laplace covariance of a fitted trajectory X (T, 6) -- the RTS covariances of the
+    model linearised about X, without damping -- as a generator of its one RTS pass;
+    returns P (T, 6, 6)."""
     _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q, F)
     yield
-    return X, P, J
+    return P
 
 
 def drain(steps):
