@@ -286,7 +286,7 @@ def _pseudo_observations(xbar, lo, hi, damping, mu, prec, C, cv):
 
 
 def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.0, q=None,
-               F=None, covariances: bool = True):
+               F=None, covariances: bool = True, lin=None):
     """RTS smoother of ``model`` linearised about ``xbar`` (T, 6) (exact for linear h).
 
     Returns (means (T, 6), covariances (T, 6, 6) or None without ``covariances``, log p(Z)
@@ -296,14 +296,15 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
     posture prior adds phi_t = mu (wrapped to within pi of xbar) of variance sd^2.  Several
     pseudo-observations of one component enter as one, their precision-weighted mean
     (:func:`_pseudo_observations`; h and its Jacobian by :func:`linearised`).
-    ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand.
+    ``F``: the steps' transition matrices (:meth:`LimbModel.F_steps`), if already at hand;
+    ``lin``: :func:`linearised` at ``xbar``, likewise.
     """
     time, Z = np.asarray(time, float), np.ascontiguousarray(Z, float)
     T, m = Z.shape
     if xbar is None:
         xbar = np.tile(np.asarray(m0, float), (T, 1))
     xbar = np.ascontiguousarray(xbar, float)
-    hb, H = linearised(model, xbar)
+    hb, H = linearised(model, xbar) if lin is None else lin
     Y = Z - hb + np.einsum("tij,tj->ti", H, xbar)
     C, cv = np.empty((T, 6)), np.empty((T, 6))
     _pseudo_observations(xbar, model.lower_bound, model.upper_bound, float(damping),
@@ -317,10 +318,11 @@ def rts_smooth(model: LimbModel, time, Z, m0, P0, xbar=None, damping: float = 0.
     return ms, (Ps if covariances else None), float(ll)
 
 
-def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None) -> float:
-    """The IEKS objective J (module docstring) of a trajectory X (T, 6)."""
+def map_cost(model: LimbModel, time, Z, X, m0, P0, q=None, F=None, hv=None) -> float:
+    """The IEKS objective J (module docstring) of a trajectory X (T, 6); ``hv``: h along X
+    (:func:`linearised`), if already at hand."""
     F = model.F_steps(time) if F is None else F
-    r = np.asarray(Z, float) - linearised(model, X)[0]
+    r = np.asarray(Z, float) - (linearised(model, X)[0] if hv is None else hv)
     J = 0.5 * float(np.sum(np.where(np.isfinite(r), r, 0.0) ** 2 / model.R_diag))
     d = X[1:] - np.einsum("tij,tj->ti", F[1:], X[:-1])
     qd = model.Q_diag if q is None else np.broadcast_to(q, (len(X), 6))[1:]
@@ -362,25 +364,27 @@ def ieks_steps(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
     several calls (:func:`drain` runs it at once)."""
     X = np.array(X_init, float)
     F = model.F_steps(time) if F is None else F
-    J = map_cost(model, time, Z, X, m0, P0, q, F)
+    lin = linearised(model, X)            # h and H along X: the cost's and the next pass's
+    J = map_cost(model, time, Z, X, m0, P0, q, F, lin[0])
     lam = damping
     for _ in range(iterations):
-        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q, F, covariances=False)
+        Xn, _, _ = rts_smooth(model, time, Z, m0, P0, X, lam, q, F, covariances=False, lin=lin)
         yield
-        Jn = map_cost(model, time, Z, Xn, m0, P0, q, F)
+        lin_n = linearised(model, Xn)
+        Jn = map_cost(model, time, Z, Xn, m0, P0, q, F, lin_n[0])
         if Jn < J:
-            X, J, lam = Xn, Jn, lam / 3.0
+            X, J, lam, lin = Xn, Jn, lam / 3.0, lin_n
         else:
             lam *= 5.0
-    P = (yield from laplace_steps(model, time, Z, X, m0, P0, q, F)) if covariance else None
+    P = (yield from laplace_steps(model, time, Z, X, m0, P0, q, F, lin)) if covariance else None
     return X, P, J
 
 
-def laplace_steps(model: LimbModel, time, Z, X, m0, P0, q=None, F=None):
+def laplace_steps(model: LimbModel, time, Z, X, m0, P0, q=None, F=None, lin=None):
     """The Laplace covariance of a fitted trajectory X (T, 6) -- the RTS covariances of the
-    model linearised about X, without damping -- as a generator of its one RTS pass;
-    returns P (T, 6, 6)."""
-    _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q, F)
+    model linearised about X (``lin``: :func:`linearised` at X, if at hand), without
+    damping -- as a generator of its one RTS pass; returns P (T, 6, 6)."""
+    _, P, _ = rts_smooth(model, time, Z, m0, P0, X, 0.0, q, F, lin=lin)
     yield
     return P
 
