@@ -159,6 +159,27 @@ def test_lag_smoother_from_the_command_line_answers_every_sample(tmp_path):
     assert p.returncode == 2 and "--lag" in p.stderr
 
 
+def test_fit_passes_from_the_command_line(tmp_path):
+    """--fit-passes reaches the lagged and online methods: lag-smoother writes the same
+    answers as without it (to the CSV's digits), refit-pool other answers for every
+    sample; a negative count is a user error naming the option."""
+    rec, truth = tmp_path / "rec.csv", tmp_path / "truth.csv"
+    assert main(["simulate", "--motion", "reaching", "--duration", "8", "--seed", "3", "-o", str(rec),
+                 "--truth", str(truth)]) == 0
+    out = {}
+    for mode in ("lagged", "online"):
+        for extra in ([], ["--fit-passes", "3"]):
+            est = tmp_path / f"{mode}{len(extra)}.csv"
+            assert main(["estimate", str(rec), "--mode", mode, "--every", "0.5", *extra,
+                         "-o", str(est)]) == 0
+            out[mode, bool(extra)] = est.read_text()
+    assert out["lagged", True] == out["lagged", False]
+    assert out["online", True] != out["online", False]
+    assert len(out["online", True].splitlines()) == len(rec.read_text().splitlines())
+    p = run("estimate", rec, "--mode", "lagged", "--fit-passes", "-1", "-o", tmp_path / "x.csv")
+    assert p.returncode == 2 and "--fit-passes" in p.stderr
+
+
 def test_refit_filter_from_the_command_line_takes_every(tmp_path):
     """--method refit-filter answers every sample; --every reaches it (the answers equal
     the estimator's with that every_s and differ from the default's); --every 0 is a user

@@ -102,6 +102,10 @@ def estimator_args(p, seed_help):
                    help="lag-smoother: answer each sample at least this many seconds late (default 2)")
     p.add_argument("--every", type=positive_float, default=None, metavar="SECONDS",
                    help="lag-smoother and the refit methods: seconds between the fits")
+    p.add_argument("--fit-passes", type=nonnegative_int, default=None, metavar="N",
+                   help="lag-smoother and the refit methods: spread each fit over the samples after "
+                        "it, N passes per sample, so no sample waits for a whole fit (lag-smoother: "
+                        "the same answers, given a little later; refit: less accurate); default 0")
     p.add_argument("--regime-rounds", type=nonnegative_int, default=None, metavar="N",
                    help="map-smoother, lag-smoother, refit methods: rounds of the regime refinement (0: off)")
     p.add_argument("--raw-sd", action="store_true",
@@ -111,6 +115,7 @@ def estimator_args(p, seed_help):
 def estimator_options(a) -> dict:
     """The method options given on the command line (the rest keep the method's defaults)."""
     pairs = (("lag_s", a.lag), ("every_s", getattr(a, "every", None)),
+             ("fit_passes", getattr(a, "fit_passes", None)),
              ("regime_rounds", getattr(a, "regime_rounds", None)),
              ("ess_threshold", getattr(a, "ess_threshold", None)),
              ("resampling_scheme", getattr(a, "resampling", None)),
