@@ -24,6 +24,24 @@ def test_recording_round_trip(tmp_path):
     np.testing.assert_allclose(Z2, Z, rtol=1e-8)
 
 
+@pytest.mark.parametrize("start", [0.0, 1709535600.0])
+def test_time_stamps_keep_microseconds_whatever_their_size(tmp_path, start):
+    """A recording stamped in UNIX seconds (1.7e9 s) is written with the digits its time
+    column needs: read back, every time stamp within 1 us and strictly increasing (with a
+    fixed 9 digits, 1709535600.02 would be written as 1.7095356e+09); small times keep the
+    9 digits."""
+    t = start + np.arange(500) / 50.0 + 1.25e-4
+    Z = np.random.default_rng(2).normal(size=(500, 4))
+    p = tmp_path / "rec.csv"
+    write_recording(p, t, Z, ["acc21_x", "acc21_y", "acc22_x", "acc22_y"])
+    t2, Z2 = read_recording(p, ["acc21_x", "acc21_y", "acc22_x", "acc22_y"])
+    assert np.all(np.diff(t2) > 0)
+    np.testing.assert_allclose(t2, t, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(Z2, Z, rtol=1e-8)
+    second = p.read_text().splitlines()[2].split(",")[0]
+    assert len(second.replace(".", "").lstrip("0")) <= (9 if start == 0.0 else 17)
+
+
 def test_columns_in_any_order_extra_columns_reported(tmp_path):
     p = _write(tmp_path, "time,acc22_y,acc22_x,temp,acc21_y,acc21_x\n0,4,3,20,2,1\n0.02,8,7,21,6,5\n")
     msgs = []

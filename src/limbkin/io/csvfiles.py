@@ -228,11 +228,30 @@ def read_initial_state(path) -> np.ndarray:
     return X[0]
 
 
+#: significant digits of the written floats, and the time column's resolution (s) kept
+#: whatever its magnitude (UNIX seconds need 16 digits for microseconds)
+DIGITS, TIME_RESOLUTION = 9, 1e-6
+
+
+def _digits(time) -> int:
+    """Significant digits for a frame whose time column is ``time``: ``DIGITS``, or more
+    where the times are so large that 9 digits would lose ``TIME_RESOLUTION`` (a recording
+    stamped in UNIX seconds written with 9 digits has 10 s steps)."""
+    t = np.asarray(time, float)
+    t = t[np.isfinite(t)]
+    top = float(np.max(np.abs(t))) if t.size else 0.0
+    if top <= 0.0:
+        return DIGITS
+    need = int(np.floor(np.log10(top))) + 1 - int(np.floor(np.log10(TIME_RESOLUTION)))
+    return int(min(17, max(DIGITS, need)))
+
+
 def _write(path, df: pd.DataFrame):
     path = Path(path)
     if path.parent and not path.parent.exists():
         raise InputError(f"{path}: folder {path.parent} does not exist")
-    df.to_csv(path, index=False, float_format="%.9g")
+    digits = _digits(df["time"]) if "time" in df.columns else DIGITS
+    df.to_csv(path, index=False, float_format=f"%.{digits}g")
 
 
 def write_recording(path, time, Z, channels):
