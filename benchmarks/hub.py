@@ -13,13 +13,14 @@ stop).  Needs ``mosquitto`` on the PATH (or /usr/sbin).
 
 Then (no broker: the same work the service does per message, computed first) it writes
 ``--store-seconds`` of one wearer's messages into a store of format 1 (one row per raw
-sample, keyed by names: the format before) and of format 2 (the current one,
-:mod:`limbkin.service.store`), one transaction per message as the service does, and prints
-for each the bytes per sample of the raw samples and of the answers (SQLite's ``dbstat``:
-the pages each table and its indexes occupy), MiB per wearer-day at 50 Hz (4.32 M
-samples) and the write path's cost: the store calls' time per sample (begin, raw samples,
-answers, the checkpoint every 5 s of data, commit, and the clean shutdown's checkpoint,
-which packs the last raw samples; the median of 3 alternating rounds and their range).
+sample, keyed by names: the format before format 2's packed raw blocks) and of the
+current format (:mod:`limbkin.service.store`), one transaction per message as the service
+does, and prints for each the bytes per sample of the raw samples and of the answers
+(SQLite's ``dbstat``: the pages each table and its indexes occupy), MiB per wearer-day at
+50 Hz (4.32 M samples) and the write path's cost: the store calls' time per sample
+(begin, raw samples, answers, the checkpoint every 5 s of data, commit, and the clean
+shutdown's checkpoint, which packs the last raw samples; the median of 3 alternating
+rounds and their range).
 
 ``--soak`` runs only the soak run (:func:`soak`): one wearer's ``--soak-seconds`` (default
 a day, 4.32 M samples at 50 Hz) with ``--soak-method`` (default ``c-ekf``, the cheapest
@@ -441,7 +442,7 @@ class StoreV1:
 
 def store_figures(seconds: float, method: str = "c-ekf", checkpoint_s: float = 5.0,
                   rounds: int = 3) -> list[dict]:
-    """Format 1 against format 2 on the same messages (module doc)."""
+    """Format 1 against the current format on the same messages (module doc)."""
     model = LimbModel.preset("I2A")
     rec = simulate(model, seconds, 50.0, 2, motion="reaching")
     rec.Z[np.random.default_rng(0).random(rec.Z.shape) < 0.01] = np.nan     # some missing readings
@@ -456,7 +457,8 @@ def store_figures(seconds: float, method: str = "c-ekf", checkpoint_s: float = 5
         work.append((rows, answers, cp))
     final = (pipe.next_seq, pipe.snapshot())
     n = len(rec.time)
-    formats = (("format 1", StoreV1), ("format 2", hubstore.Store))
+    current = f"format {hubstore.FORMAT}"
+    formats = (("format 1", StoreV1), (current, hubstore.Store))
     out = {name: {"format": name, "samples": n, "us": []} for name, _ in formats}
     for rnd in range(rounds):                      # alternating: a shared machine drifts
         for name, make in formats:
@@ -480,7 +482,7 @@ def store_figures(seconds: float, method: str = "c-ekf", checkpoint_s: float = 5
                 b = table_bytes(folder / "hub.db")
                 out[name].update(raw_b=b["raw"] / n, ans_b=b["answers"] / n, cp_kib=b["checkpoints"] / 1024,
                                  file_b=b["file"] / n)
-                if name == "format 2":              # what was written reads back bit-exactly
+                if name == current:                 # what was written reads back bit-exactly
                     back = hubstore.Store(folder, create=False).raw_table("home1", "w1")
                     A = np.column_stack([rec.time, rec.Z])
                     assert np.array_equal(back.to_numpy().view("<u8"), A.view("<u8")), "raw not bit-exact"

@@ -1,4 +1,4 @@
-"""The hub's raw store (limbkin.service.store, format 2): the samples read back are the ones
+"""The hub's raw store (limbkin.service.store, packed since format 2): the samples read back are the ones
 published, bit for bit (missing readings and the seqs that never came included), every
 answer recomputes from them bit-identically, the store is compact (below the samples'
 uncompressed float64 size; format 1 was not), each seq is stored once, and a format-1

@@ -25,6 +25,8 @@ wearer = "w1"
 layout = "I2A"              # a preset or a layout .toml
 mode = "online"             # online | lagged
 # method, transition, seed, reorder_window: optional
+# fallback_method = "c-ekf"  # switch to it while more than fallback_messages of this
+# fallback_messages = 100    #   wearer's messages are queued; back once none are
 ```
 """
 from __future__ import annotations
@@ -76,6 +78,10 @@ class WearerConfig:
     transition: str | None = None
     seed: int = 0
     reorder_window: int = 250       # samples held back to put late ones in order
+    #: the cheaper online method the wearer switches to while more than
+    #: ``fallback_messages`` of its messages are queued in the service (None: never)
+    fallback_method: str | None = None
+    fallback_messages: int = 100
 
     @property
     def key(self) -> str:
@@ -171,7 +177,8 @@ def load_config(path) -> HubConfig:
         if not isinstance(w, dict):
             raise InputError(f"{path}: {where}: expected a table")
         _check_keys(w, {"home": str, "wearer": str, "layout": str, "mode": str, "method": str,
-                        "transition": str, "seed": int, "reorder_window": int},
+                        "transition": str, "seed": int, "reorder_window": int, "fallback_method": str,
+                        "fallback_messages": int},
                     {"home", "wearer", "layout", "mode"}, where, path)
         _name(w["home"], "home", where, path)
         _name(w["wearer"], "wearer", where, path)
@@ -181,9 +188,16 @@ def load_config(path) -> HubConfig:
         if layout.lower().endswith(".toml"):
             layout = str((path.parent / layout).expanduser())
         wc = WearerConfig(w["home"], w["wearer"], layout, w["mode"], w.get("method"), w.get("transition"),
-                          w.get("seed", 0), w.get("reorder_window", 250))
+                          w.get("seed", 0), w.get("reorder_window", 250), w.get("fallback_method"),
+                          w.get("fallback_messages", 100))
         if wc.reorder_window < 1:
             raise InputError(f"{path}: {where}: key 'reorder_window': expected at least 1 sample")
+        if wc.fallback_messages < 1:
+            raise InputError(f"{path}: {where}: key 'fallback_messages': expected at least 1 message, "
+                             f"got {wc.fallback_messages}")
+        if "fallback_messages" in w and wc.fallback_method is None:
+            raise InputError(f"{path}: {where}: key 'fallback_messages' without 'fallback_method': "
+                             f"name the method to switch to")
         if wc.key in seen:
             raise InputError(f"{path}: {where}: home '{wc.home}', wearer '{wc.wearer}' appears twice")
         seen.add(wc.key)

@@ -15,9 +15,17 @@ messages the broker redelivers.  A broker restart is ridden out by reconnecting 
 backoff (1 s to 30 s).
 
 Messages are processed on one worker thread in arrival order; the network thread only
-queues them.  ``SIGINT`` / ``SIGTERM``: finish the queue, checkpoint (which also packs each
-wearer's last raw samples, :mod:`limbkin.service.store`), publish ``stopped``, disconnect,
-exit 0.
+queues them (and counts each wearer's).  ``SIGINT`` / ``SIGTERM``: finish the queue,
+checkpoint (which also packs each wearer's last raw samples, :mod:`limbkin.service.store`),
+publish ``stopped``, disconnect, exit 0.
+
+Falling behind: the service never drops a sample.  A wearer with a ``fallback_method``
+is switched to that cheaper online method when more than its ``fallback_messages`` of its
+messages wait in the queue (before the next one is processed; a lagged method's owed
+answers are given at once), its answers flagged ``fallback``, the switch checkpointed in
+that message's transaction, logged and on its status; once none of its messages wait it
+is switched back (:mod:`limbkin.service.wearer`).  Why count the wearer's own messages:
+they are how late its answers are, whatever the number of wearers.
 """
 from __future__ import annotations
 
@@ -53,11 +61,18 @@ class Wearer:
             self.pipe = WearerPipeline(cfg)
             self.restored = None
         store.set_channels(cfg.home, cfg.wearer, self.pipe.channels)
+        if cfg.fallback_method is not None:   # also against a restored pipeline's own method
+            try:
+                self.pipe.fallback_maker(cfg.fallback_method)
+            except InputError as e:
+                raise InputError(f"[[wearers]] {cfg.key}: {e} (the method its checkpoint "
+                                 f"continues: {self.pipe.own[0].method})") from None
         self.last_checkpoint_time = self.pipe.last_time
         self.answered = None
         self.errors = []
         self.flag_counts = {}
         self.duplicates = 0
+        self.switch_pending = False   # switched since the last checkpoint
 
 
 class Hub:
@@ -71,6 +86,8 @@ class Hub:
         self.store = Store(cfg.store.path)
         self.wearers = {w.key: Wearer(w, self.store) for w in cfg.wearers}
         self.queue = queue.Queue()
+        self.queued = {k: 0 for k in self.wearers}     # each wearer's messages in the queue
+        self.queued_lock = threading.Lock()
         self.stopping = threading.Event()
         b = cfg.broker
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=b.client_id,
@@ -110,7 +127,17 @@ class Hub:
             self.log(f"disconnected ({reason}); reconnecting")
 
     def _on_message(self, client, userdata, msg):
+        key = self._key(msg.topic)
+        if key is not None:
+            with self.queued_lock:
+                self.queued[key] += 1
         self.queue.put(msg)
+
+    def _key(self, topic_name):
+        """The configured wearer ``home/wearer`` of a samples topic, or None."""
+        parts = topic_name.split("/")
+        key = "/".join(parts[1:3]) if len(parts) == 4 else None
+        return key if key in self.wearers else None
 
     # ---- worker ----------------------------------------------------------------------
     def recover(self):
@@ -131,12 +158,14 @@ class Hub:
                      f"{int(keep.sum())} stored samples re-fed, {sum(new)} answers recovered")
 
     def process(self, msg):
-        parts = msg.topic.split("/")
-        key = "/".join(parts[1:3]) if len(parts) == 4 else None
+        key = self._key(msg.topic)
         w = self.wearers.get(key)
         if w is None:
             self.client.ack(msg.mid, msg.qos)
             return
+        with self.queued_lock:
+            self.queued[key] -= 1
+            backlog = self.queued[key]                  # this wearer's messages still queued
         try:
             seq, t, Z = parse_samples(msg.payload, w.pipe.channels)
         except MessageError as e:
@@ -144,9 +173,10 @@ class Hub:
             self.client.ack(msg.mid, msg.qos)
             self._status(w, "online")
             return
+        switched = self._switch(w, backlog)
         rows = w.pipe.accept(seq, t, Z)
         w.duplicates += len(seq) - len(rows)
-        answers = w.pipe.release()
+        answers = switched + w.pipe.release()
         if w.pipe.notes:
             w.errors = (w.errors + w.pipe.notes)[-5:]
             w.pipe.notes.clear()
@@ -154,16 +184,38 @@ class Hub:
         self.store.add_raw(w.cfg.home, w.cfg.wearer, rows)
         new = self.store.add_answers(w.cfg.home, w.cfg.wearer, answers)
         lt = w.pipe.last_time
-        if lt is not None and (w.last_checkpoint_time is None
+        if lt is not None and (w.last_checkpoint_time is None or w.switch_pending
                                or lt - w.last_checkpoint_time >= self.cfg.store.checkpoint_s):
             self.store.save_checkpoint(w.cfg.home, w.cfg.wearer, w.pipe.next_seq, w.pipe.snapshot())
             w.last_checkpoint_time = lt
+            w.switch_pending = False
         self.store.commit()
         self.client.ack(msg.mid, msg.qos)
         fresh = [a for a, n in zip(answers, new) if n]
         if fresh:
             self._publish(w, fresh)
         self._status(w, "online")
+
+    def _switch(self, w, backlog) -> list:
+        """Switch ``w`` to its fallback method when more than ``fallback_messages`` of its
+        messages are queued, back to its own once none are; the answers the switch made
+        final (module doc).  A switch is checkpointed with this message's transaction,
+        so that a restart after it continues with the method the answers stored were
+        given by."""
+        fb = w.cfg.fallback_method
+        if not w.pipe.switched and fb is not None and backlog > w.cfg.fallback_messages:
+            own = w.pipe.method
+            out = w.pipe.switch(fb)
+            self.log(f"{w.cfg.key}: {backlog} of its messages queued: switched from {own} to {fb} "
+                     f"at seq {w.pipe.next_seq} (answers flagged fallback until it catches up)")
+        elif w.pipe.switched and backlog == 0:
+            fb = w.pipe.method
+            out = w.pipe.switch_back()
+            self.log(f"{w.cfg.key}: caught up: back from {fb} to {w.pipe.method} at seq {w.pipe.next_seq}")
+        else:
+            return []
+        w.switch_pending = True
+        return out
 
     def _publish(self, w, answers):
         from ..model.kinematics import STATE_NAMES
@@ -178,8 +230,10 @@ class Hub:
         out["n_missing"] = [int(a.estimate.n_missing) for _, a in answers]
         out["nis"] = [None if not np.isfinite(a.nis) else float(a.nis) for _, a in answers]
         out["flags"] = [int(a.flags) for _, a in answers]
+        out["fallback"] = [int(getattr(a, "fallback", False)) for _, a in answers]
         for _, a in answers:
-            for name in ("restart", "saturated", "rejected", "diverged", "degenerate", "floored", "jump"):
+            for name in ("restart", "saturated", "rejected", "diverged", "degenerate", "floored", "jump",
+                         "fallback"):
                 if getattr(a, name):
                     w.flag_counts[name] = w.flag_counts.get(name, 0) + 1
         w.answered = int(answers[-1][0])
@@ -194,7 +248,10 @@ class Hub:
         body = {"state": state, "method": w.pipe.method, "mode": w.cfg.mode,
                 "last_seq_answered": w.answered, "next_seq": w.pipe.next_seq,
                 "waiting": len(w.pipe.buffer), "duplicates": w.duplicates,
-                "flags": w.flag_counts, "errors": w.errors, "backlog": backlog, "behind": behind}
+                "flags": w.flag_counts, "errors": w.errors, "backlog": backlog, "behind": behind,
+                "wearer_backlog": self.queued.get(w.cfg.key, 0), "fallback": w.pipe.switched,
+                "fallback_method": w.cfg.fallback_method, "fallback_since": w.pipe.fallback_since,
+                "switches": w.pipe.switches}
         self.client.publish(topic(w.cfg.home, w.cfg.wearer, "status"), json.dumps(body), qos=1, retain=True)
 
     # ---- lifecycle -------------------------------------------------------------------

@@ -7,7 +7,7 @@ the wearer's checkpoint — commits in one transaction, so a ``kill -9`` leaves 
 of it or none; WAL lets ``limbkin store export`` read while the service writes; and the
 store is one file to back up (``sqlite3 hub.db ".backup copy.db"``).
 
-Format 2 (``PRAGMA user_version = 2``), tables:
+Format 3 (``PRAGMA user_version = 3``), tables:
 
 * ``wearers``: one row per wearer: ``wid`` (the integer the other tables use instead of
   repeating the home and wearer names), ``home``, ``wearer``, ``channels`` (the layout's
@@ -33,7 +33,9 @@ Format 2 (``PRAGMA user_version = 2``), tables:
   touch, so it is correct whatever comes;
 * ``answers``: each sample's answer, exactly once per seq, one row per sample: ``time``,
   ``x`` and ``sd`` (the 6 states and their sds as float64 bytes), ``n_missing``,
-  ``flags``, ``nis`` (NULL when not finite);
+  ``flags``, ``nis`` (NULL when not finite), ``fallback`` (1: the answer is not the
+  wearer's own method's: the service was behind and had switched it to its
+  ``fallback_method``, :mod:`limbkin.service.wearer`; 0 otherwise);
 * ``checkpoints``: the wearer's pipeline state (its stream's snapshot, the reorder buffer,
   the next seq) and the seq it was taken at.
 
@@ -49,10 +51,12 @@ sample (276 + 628 MiB a wearer-day).  The write path (begin, raw samples, answer
 checkpoint, commit) costs 35 to 50 microseconds a sample on a busy 2-core machine, as
 format 1's did: the commit and the answers' rows are most of it, packing about 2.
 
-Format 1 (limbkin before format 2: ``raw`` with one row per sample keyed by home and
-wearer names, no ``user_version``) is migrated in place when such a store is opened (by
-the service or ``limbkin store export``), in one transaction: a crash during it leaves the
-format-1 store as it was.  It takes about 5 microseconds a sample (25 s a wearer-day).
+Earlier formats are migrated in place when such a store is opened (by the service or
+``limbkin store export``), in one transaction: a crash during it leaves the store as it
+was.  Format 2 (no ``fallback`` column) gains the column, 0 for every answer stored, at
+no cost (SQLite adds a column with a default without rewriting a row).  Format 1
+(limbkin before format 2: ``raw`` with one row per sample keyed by home and wearer names,
+no ``user_version``) is rewritten: about 5 microseconds a sample (25 s a wearer-day).
 The file does not shrink by itself (SQLite reuses the freed pages); ``sqlite3 hub.db
 VACUUM`` with the service stopped shrinks it.  A store of a format this limbkin does not
 know is refused with an error naming the file.
@@ -69,7 +73,7 @@ from ..errors import InputError
 from ..model.kinematics import STATE_NAMES
 
 #: the format this module writes (``PRAGMA user_version``)
-FORMAT = 2
+FORMAT = 3
 #: pack the raw samples below a checkpoint once this many sit in small blocks
 PACK = 1000
 #: the most samples in one packed block
@@ -84,7 +88,8 @@ CREATE TABLE wearers (wid INTEGER PRIMARY KEY, home TEXT NOT NULL, wearer TEXT N
 CREATE TABLE raw (wid INTEGER NOT NULL, seq INTEGER NOT NULL, n INTEGER NOT NULL,
                   data BLOB NOT NULL, UNIQUE (wid, seq));
 CREATE TABLE answers (wid INTEGER, seq INTEGER, time REAL, x BLOB, sd BLOB, n_missing INTEGER,
-                      flags INTEGER, nis REAL, PRIMARY KEY (wid, seq)) WITHOUT ROWID;
+                      flags INTEGER, nis REAL, fallback INTEGER NOT NULL DEFAULT 0,
+                      PRIMARY KEY (wid, seq)) WITHOUT ROWID;
 CREATE TABLE checkpoints (wid INTEGER PRIMARY KEY, seq INTEGER, state BLOB);
 """
 
@@ -173,6 +178,8 @@ class Store:
             for stmt in SCHEMA.split(";"):
                 if stmt.strip():
                     self.db.execute(stmt)
+        elif v == 2 and {"raw", "answers"} <= tables and "fallback" not in self._columns("answers"):
+            self.db.execute("ALTER TABLE answers ADD COLUMN fallback INTEGER NOT NULL DEFAULT 0")
         elif v == 0 and "raw" in tables and "home" in self._columns("raw"):
             self._migrate_v1()
         else:
@@ -186,7 +193,7 @@ class Store:
         return [r[1] for r in self.db.execute(f"PRAGMA table_info({table})")]
 
     def _migrate_v1(self):
-        """Format 1 -> 2 inside the caller's transaction (module doc)."""
+        """Format 1 -> the current one inside the caller's transaction (module doc)."""
         for stmt in SCHEMA_V1.split(";"):            # (format 1 always had all four)
             if stmt.strip():
                 self.db.execute(stmt)
@@ -211,8 +218,9 @@ class Store:
                 self._insert_runs(wid, seq, t, Z, PACK_MAX)
             self.db.execute("UPDATE wearers SET packed = coalesce((SELECT max(seq + n) FROM raw "
                             "WHERE wid=?), packed) WHERE wid=?", (wid, wid))
-        self.db.execute("INSERT INTO answers SELECT w.wid, a.seq, a.time, a.x, a.sd, a.n_missing, "
-                        "a.flags, a.nis FROM answers_v1 a JOIN wearers w USING (home, wearer)")
+        self.db.execute("INSERT INTO answers (wid, seq, time, x, sd, n_missing, flags, nis) SELECT w.wid, "
+                        "a.seq, a.time, a.x, a.sd, a.n_missing, a.flags, a.nis FROM answers_v1 a "
+                        "JOIN wearers w USING (home, wearer)")
         self.db.execute("INSERT INTO checkpoints SELECT w.wid, c.seq, c.state FROM checkpoints_v1 c "
                         "JOIN wearers w USING (home, wearer)")
         for t in ("raw", "answers", "checkpoints", "meta"):
@@ -284,7 +292,9 @@ class Store:
                              for a, b in _runs(seq, most)])
 
     def add_answers(self, home, wearer, rows) -> list[bool]:
-        """rows: [(seq, Answer)]; returns for each whether it was new (a seq is stored once)."""
+        """rows: [(seq, Answer)] (a :class:`~limbkin.service.wearer.ServiceAnswer` carries
+        ``fallback``; a plain Answer stores 0); returns for each whether it was new (a seq
+        is stored once)."""
         if not rows:
             return []
         wid = self._wid(home, wearer)
@@ -300,8 +310,8 @@ class Store:
             e = a.estimate
             new.append((wid, s, float(e.time), np.asarray(e.mean, "<f8").tobytes(),
                         np.asarray(e.sd, "<f8").tobytes(), int(e.n_missing), int(a.flags),
-                        float(a.nis) if np.isfinite(a.nis) else None))
-        self.db.executemany("INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?, ?, ?)", new)
+                        float(a.nis) if np.isfinite(a.nis) else None, int(getattr(a, "fallback", False))))
+        self.db.executemany("INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)", new)
         return out
 
     def save_checkpoint(self, home, wearer, seq, state: bytes, pack_all: bool = False):
@@ -360,10 +370,11 @@ class Store:
                                "WHERE a.wid = wearers.wid) ORDER BY home, wearer").fetchall()
 
     def answer_table(self, home, wearer, t_from=None, t_to=None):
-        """The wearer's answers as an estimate table (pandas DataFrame), seq order."""
+        """The wearer's answers as an estimate table (pandas DataFrame), seq order, with
+        ``seq`` first and ``fallback`` last (module doc)."""
         import pandas as pd
 
-        q = "SELECT seq, time, x, sd, n_missing, flags, nis FROM answers WHERE wid=?"
+        q = "SELECT seq, time, x, sd, n_missing, flags, nis, fallback FROM answers WHERE wid=?"
         args = [self._wid(home, wearer, create=False)]
         if t_from is not None:
             q += " AND time >= ?"
@@ -386,6 +397,7 @@ class Store:
         df["n_missing"] = [r[4] for r in rows]
         df["nis"] = [np.nan if r[6] is None else r[6] for r in rows]
         df["flags"] = [r[5] for r in rows]
+        df["fallback"] = [r[7] for r in rows]
         return df
 
     def fed_table(self, home, wearer):

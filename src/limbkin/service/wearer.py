@@ -16,16 +16,31 @@ A hole of more than :data:`MAX_CARRIED` samples is not carried (a device counter
 jumped would otherwise make the service feed millions of empty samples): the stream goes on
 from the next sample that came, and the jump is reported.
 The first message received sets where the stream starts.
+
+Falling behind (the hub's ``fallback_method``): :meth:`WearerPipeline.switch` continues
+the wearer with a cheaper online method and :meth:`WearerPipeline.switch_back` returns to
+its own; every answer given while switched, and every answer a lagged method still owed at
+the switch (given with less than its lag of future), carries ``fallback`` (a
+:class:`ServiceAnswer`).  The new estimator starts from the last answer given: from its
+state (mean, covariance and time: the next sample is predicted from it) where the method
+takes one (:meth:`~limbkin.estimators.kalman.EKF.set_state`: ``c-ekf``, ``ekf``), else from
+a prior centred on its mean (the method's ``x0``); with no answer given yet, from the
+prior, as any stream starts.  The screening's runs and the health checks' window (the
+previous answer, the NIS terms) carry across a switch, so the checks see one stream.
 """
 from __future__ import annotations
 
 import json
 import math
 import pickle
+from typing import NamedTuple
 
 import numpy as np
 
-from .. import api
+from .. import api, registry
+from ..errors import InputError
+from ..estimators.results import Estimate
+from ..health.stream import SEGMENT_SEED_STRIDE
 from ..model.limb import LimbModel
 from .config import WearerConfig
 
@@ -35,6 +50,24 @@ SEQ_MAX = 2**53 - 1
 #: the most missing samples carried across one hole in ``seq`` (10 minutes at 50 Hz); a
 #: longer jump is a counter reset or corruption, reported and not carried
 MAX_CARRIED = 30_000
+
+
+class ServiceAnswer(NamedTuple):
+    """One sample's answer as the service gives it: the product path's
+    :class:`~limbkin.health.stream.Answer` fields, then ``fallback``: True when the answer
+    is not the wearer's own method's (module doc: falling behind)."""
+
+    estimate: Estimate
+    nis: float
+    flags: int
+    restart: bool
+    saturated: int
+    rejected: int
+    diverged: bool
+    degenerate: bool
+    floored: bool
+    jump: bool
+    fallback: bool = False
 
 
 class MessageError(ValueError):
@@ -104,12 +137,94 @@ class WearerPipeline:
         self.channels = self.model.channels
         self.stream = api.stream(self.model, cfg.mode, method=cfg.method, transition=cfg.transition,
                                  seed=cfg.seed)
-        self.method = self.stream.make.method
+        self.own = (self.stream.make, self.stream.kind)    # the wearer's method, to switch back to
+        self.transition = api.choose(self.model, cfg.mode, cfg.method, cfg.transition)[1]
         self.next_seq = None        # the next seq to feed
         self.buffer = {}            # seq -> (time, z): accepted, not yet fed
         self.fed = []               # seqs fed, awaiting their answers (oldest first)
         self.last_time = None
         self.notes = []             # problems met while feeding (reported on the status topic)
+        self._defaults()
+        if cfg.fallback_method is not None:
+            self.fallback_maker(cfg.fallback_method)      # a bad one fails before anything starts
+
+    def _defaults(self):
+        """The falling-behind state of a fresh pipeline (also what a checkpoint written
+        before it existed restores to)."""
+        self.switched = False       # answering with a fallback method now
+        self.switches = 0           # switches to a fallback so far
+        self.fallback_since = None  # the first seq fed to the fallback of the current switch
+        self.last_answer = None     # the Estimate of the last answer given
+
+    def __setstate__(self, state):
+        self._defaults()
+        self.__dict__.update(state)
+        if "own" not in state:       # a checkpoint from before the fallback existed
+            self.own = (self.stream.make, self.stream.kind)
+            self.transition = api.choose(self.model, self.cfg.mode, self.cfg.method, self.cfg.transition)[1]
+        self.__dict__.pop("method", None)
+
+    @property
+    def method(self) -> str:
+        """The method answering now (the fallback's while switched)."""
+        return self.stream.make.method
+
+    def fallback_maker(self, method: str):
+        """The maker of ``method`` as this wearer's fallback: an online method other than
+        the wearer's own that takes its transition, on the same model.  An InputError
+        naming the key ``fallback_method`` otherwise."""
+        try:
+            name, _ = api.choose(self.model, "online", method, self.transition)
+        except InputError as e:
+            raise InputError(f"key 'fallback_method': {e}") from None
+        if name == self.own[0].method:
+            raise InputError(f"key 'fallback_method': '{name}' is the wearer's own method; name a "
+                             f"cheaper online one (limbkin methods)")
+        return api.MethodMaker(name, self.stream.model, None, {})
+
+    def switch(self, method: str) -> list[tuple]:
+        """Continue with the online ``method`` (a cheaper one: the service is behind);
+        returns the (seq, answer) pairs that became final by the switch (a lagged method's
+        owed answers), flagged ``fallback``.  Module doc."""
+        out = self._swap(self.fallback_maker(method), "online")
+        self.switched = True
+        self.switches += 1
+        self.fallback_since = self.next_seq
+        return out
+
+    def switch_back(self) -> list[tuple]:
+        """Return to the wearer's own method (caught up); module doc."""
+        out = self._swap(*self.own)
+        self.switched = False
+        self.fallback_since = None
+        return out
+
+    def _swap(self, make, kind):
+        """The stream continued by ``make`` (an estimator of ``kind``) from the last answer
+        (module doc); returns the answers the estimator it replaces still owed, flagged."""
+        st = self.stream
+        out = self._pair(st.flush(), True)              # a lagged estimator's owed answers
+        if out:
+            self.last_answer = out[-1][1].estimate
+        st.make, st.kind = make, kind
+        if st.est is None:                              # no sample fed yet: the stream's start
+            return out
+        last = self.last_answer
+        if last is None:                                # fed, never answered: from the prior
+            st.est = None
+            return out
+        st.segment += 1                                 # a seed of its own, as after a gap
+        seed = st.seed + SEGMENT_SEED_STRIDE * st.segment
+        if hasattr(registry.METHODS[make.method].factory, "set_state"):
+            st.est = make(seed, None)
+            st.est.set_state(np.array(last.mean, float), np.array(last.cov, float), float(last.time))
+        else:
+            st.est = make(seed, np.array(last.mean, float))
+        return out
+
+    def _pair(self, answers, fallback):
+        """(seq, ServiceAnswer) pairs of the stream's answers, oldest first."""
+        return [(self.fed.pop(0), ServiceAnswer(*a, fallback)) for a in answers]
 
     def accept(self, seq, t, Z) -> list[tuple]:
         """The samples that are new (not duplicates, not older than the next seq due),
@@ -158,10 +273,14 @@ class WearerPipeline:
             z = np.full(len(self.channels), np.nan)
         self.last_time = t
         self.fed.append(seq)
-        answers = self.stream.push(z, t)
-        return [(self.fed.pop(0), a) for a in answers]
+        out = self._pair(self.stream.push(z, t), self.switched)
+        if out:
+            self.last_answer = out[-1][1].estimate
+        return out
 
     def snapshot(self) -> bytes:
+        """The whole pipeline as bytes (a checkpoint): the stream, the reorder buffer, the
+        next seq, the falling-behind state."""
         return pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
 
     @staticmethod
