@@ -33,7 +33,9 @@ SEGMENT_SEED_STRIDE = 10007
 class Answer(NamedTuple):
     """One sample's answer on the product path: the estimate (its mean and cov after the
     jump limit and the floor) and its health row (as :class:`~limbkin.health.Health`'s
-    per-sample fields)."""
+    per-sample fields); ``fallback``: the answer came from a cheaper method than the one
+    asked for (the home hub's fallback for a wearer that falls behind,
+    :mod:`limbkin.service.wearer`; never set here)."""
 
     estimate: Estimate
     nis: float
@@ -45,6 +47,7 @@ class Answer(NamedTuple):
     degenerate: bool
     floored: bool
     jump: bool
+    fallback: bool = False
 
 
 class GuardedStream:

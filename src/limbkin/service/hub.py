@@ -230,7 +230,7 @@ class Hub:
         out["n_missing"] = [int(a.estimate.n_missing) for _, a in answers]
         out["nis"] = [None if not np.isfinite(a.nis) else float(a.nis) for _, a in answers]
         out["flags"] = [int(a.flags) for _, a in answers]
-        out["fallback"] = [int(getattr(a, "fallback", False)) for _, a in answers]
+        out["fallback"] = [int(a.fallback) for _, a in answers]
         for _, a in answers:
             for name in ("restart", "saturated", "rejected", "diverged", "degenerate", "floored", "jump",
                          "fallback"):

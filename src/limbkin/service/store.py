@@ -292,9 +292,8 @@ class Store:
                              for a, b in _runs(seq, most)])
 
     def add_answers(self, home, wearer, rows) -> list[bool]:
-        """rows: [(seq, Answer)] (a :class:`~limbkin.service.wearer.ServiceAnswer` carries
-        ``fallback``; a plain Answer stores 0); returns for each whether it was new (a seq
-        is stored once)."""
+        """rows: [(seq, :class:`~limbkin.health.stream.Answer`)]; returns for each whether it
+        was new (a seq is stored once)."""
         if not rows:
             return []
         wid = self._wid(home, wearer)
@@ -310,7 +309,7 @@ class Store:
             e = a.estimate
             new.append((wid, s, float(e.time), np.asarray(e.mean, "<f8").tobytes(),
                         np.asarray(e.sd, "<f8").tobytes(), int(e.n_missing), int(a.flags),
-                        float(a.nis) if np.isfinite(a.nis) else None, int(getattr(a, "fallback", False))))
+                        float(a.nis) if np.isfinite(a.nis) else None, int(a.fallback)))
         self.db.executemany("INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)", new)
         return out
 

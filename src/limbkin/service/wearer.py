@@ -20,8 +20,8 @@ The first message received sets where the stream starts.
 Falling behind (the hub's ``fallback_method``): :meth:`WearerPipeline.switch` continues
 the wearer with a cheaper online method and :meth:`WearerPipeline.switch_back` returns to
 its own; every answer given while switched, and every answer a lagged method still owed at
-the switch (given with less than its lag of future), carries ``fallback`` (a
-:class:`ServiceAnswer`).  The new estimator starts from the last answer given: from its
+the switch (given with less than its lag of future), carries ``fallback``
+(:class:`~limbkin.health.stream.Answer`'s flag).  The new estimator starts from the last answer given: from its
 state (mean, covariance and time: the next sample is predicted from it) where the method
 takes one (:meth:`~limbkin.estimators.kalman.EKF.set_state`: ``c-ekf``, ``ekf``), else from
 a prior centred on its mean (the method's ``x0``); with no answer given yet, from the
@@ -33,7 +33,6 @@ from __future__ import annotations
 import json
 import math
 import pickle
-from typing import NamedTuple
 
 import numpy as np
 
@@ -50,24 +49,6 @@ SEQ_MAX = 2**53 - 1
 #: the most missing samples carried across one hole in ``seq`` (10 minutes at 50 Hz); a
 #: longer jump is a counter reset or corruption, reported and not carried
 MAX_CARRIED = 30_000
-
-
-class ServiceAnswer(NamedTuple):
-    """One sample's answer as the service gives it: the product path's
-    :class:`~limbkin.health.stream.Answer` fields, then ``fallback``: True when the answer
-    is not the wearer's own method's (module doc: falling behind)."""
-
-    estimate: Estimate
-    nis: float
-    flags: int
-    restart: bool
-    saturated: int
-    rejected: int
-    diverged: bool
-    degenerate: bool
-    floored: bool
-    jump: bool
-    fallback: bool = False
 
 
 class MessageError(ValueError):
@@ -223,8 +204,9 @@ class WearerPipeline:
         return out
 
     def _pair(self, answers, fallback):
-        """(seq, ServiceAnswer) pairs of the stream's answers, oldest first."""
-        return [(self.fed.pop(0), ServiceAnswer(*a, fallback)) for a in answers]
+        """(seq, answer) pairs of the stream's answers, oldest first, flagged ``fallback``
+        when it is set."""
+        return [(self.fed.pop(0), a._replace(fallback=True) if fallback else a) for a in answers]
 
     def accept(self, seq, t, Z) -> list[tuple]:
         """The samples that are new (not duplicates, not older than the next seq due),
