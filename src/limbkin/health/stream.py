@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import registry
 from ..estimators.results import Estimate
 from .monitor import FLAG_BITS, Checker, HealthSettings, chi2_limit
 from .screening import ScreenSettings, StreamScreen
@@ -107,6 +108,33 @@ class GuardedStream:
     def flush(self) -> list[Answer]:
         """Answer every sample still waiting (the end of the stream)."""
         return self._finish_segment()
+
+    def continue_with(self, make, kind: str, last: Estimate | None) -> list[Answer]:
+        """Go on with another estimator maker ``make`` of ``kind`` (``online`` or ``lagged``):
+        the answers the current estimator still owes are given now (returned), then the
+        new estimator starts, with a seed of its own as after a gap, from the last answer
+        given (the newest of those, else ``last``): from its state where the method takes one (``set_state``:
+        the EKF and C-EKF predict the next sample from its mean, covariance and time),
+        else from a prior centred on its mean; from the prior when there is none.  The
+        screening and the checks' window carry on, so the checks see one stream.  Used by
+        the home hub to switch a wearer that falls behind (:mod:`limbkin.service.wearer`)."""
+        out = self.flush() if self.est is not None else []
+        if out:
+            last = out[-1].estimate
+        self.make, self.kind = make, kind
+        if self.est is None:               # no sample fed yet: the stream starts as usual
+            return out
+        if last is None:                   # fed, never answered: from the prior
+            self.est = None
+            return out
+        self.segment += 1
+        seed = self.seed + SEGMENT_SEED_STRIDE * self.segment
+        if hasattr(registry.METHODS[make.method].factory, "set_state"):
+            self.est = make(seed, None)
+            self.est.set_state(np.array(last.mean, float), np.array(last.cov, float), float(last.time))
+        else:
+            self.est = make(seed, np.array(last.mean, float))
+        return out
 
     def snapshot(self) -> bytes:
         """The whole stream's state as bytes (a checkpoint): the estimator (particles,

@@ -36,10 +36,9 @@ import pickle
 
 import numpy as np
 
-from .. import api, registry
+from .. import api
 from ..errors import InputError
 from ..estimators.results import Estimate
-from ..health.stream import SEGMENT_SEED_STRIDE
 from ..model.limb import LimbModel
 from .config import WearerConfig
 
@@ -182,27 +181,12 @@ class WearerPipeline:
 
     def _swap(self, make, kind):
         """The stream continued by ``make`` (an estimator of ``kind``) from the last answer
-        (module doc); returns the answers the estimator it replaces still owed, flagged."""
-        st = self.stream
-        out = self._pair(st.flush(), True)              # a lagged estimator's owed answers
+        (:meth:`~limbkin.health.stream.GuardedStream.continue_with`); returns the answers
+        the estimator it replaces still owed, flagged."""
+        out = self._pair(self.stream.continue_with(make, kind, self.last_answer), True)
         if out:
             self.last_answer = out[-1][1].estimate
-        st.make, st.kind = make, kind
-        if st.est is None:                              # no sample fed yet: the stream's start
-            return out
-        last = self.last_answer
-        if last is None:                                # fed, never answered: from the prior
-            st.est = None
-            return out
-        st.segment += 1                                 # a seed of its own, as after a gap
-        seed = st.seed + SEGMENT_SEED_STRIDE * st.segment
-        if hasattr(registry.METHODS[make.method].factory, "set_state"):
-            st.est = make(seed, None)
-            st.est.set_state(np.array(last.mean, float), np.array(last.cov, float), float(last.time))
-        else:
-            st.est = make(seed, np.array(last.mean, float))
         return out
-
     def _pair(self, answers, fallback):
         """(seq, answer) pairs of the stream's answers, oldest first, flagged ``fallback``
         when it is set."""
