@@ -120,6 +120,20 @@ def test_kill_9_after_a_switch_stores_every_seq_once(tmp_path, broker):  # noqa:
     np.testing.assert_array_equal(raw.to_numpy().view("<u8"), np.column_stack([r.time, r.Z]).view("<u8"))
 
 
+def test_a_switch_before_the_first_sample_is_dated_by_the_first_seq_fed():
+    """A burst can put a wearer past its bound at its very first message, before the
+    pipeline knows where the stream starts: fallback_since is then the first seq fed."""
+    r = simulate(I2A, 2.0, 50.0, 3, motion="reaching")
+    p = WearerPipeline(WearerConfig("h", "w", "I2A", "online", method="refit-filter",
+                                    fallback_method="c-ekf"))
+    p.switch("c-ekf")
+    assert p.switched and p.fallback_since is None
+    p.accept(np.arange(40, 50), r.time[:10], r.Z[:10])
+    out = p.release()
+    assert p.fallback_since == 40 and [s for s, _ in out] == list(range(40, 50))
+    assert all(a.fallback for _, a in out)
+
+
 @pytest.mark.parametrize("mode, method", [("online", "refit-filter"), ("lagged", "lag-smoother")])
 def test_the_pipeline_switches_with_the_owed_answers_and_restores(mode, method):
     r = simulate(I2A, 16.0, 50.0, 3, motion="reaching")

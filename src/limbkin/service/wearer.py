@@ -169,7 +169,7 @@ class WearerPipeline:
         out = self._swap(self.fallback_maker(method), "online")
         self.switched = True
         self.switches += 1
-        self.fallback_since = self.next_seq
+        self.fallback_since = self.next_seq     # None before the first sample: set when fed
         return out
 
     def switch_back(self) -> list[tuple]:
@@ -239,6 +239,8 @@ class WearerPipeline:
             z = np.full(len(self.channels), np.nan)
         self.last_time = t
         self.fed.append(seq)
+        if self.switched and self.fallback_since is None:   # switched before the first sample
+            self.fallback_since = seq
         out = self._pair(self.stream.push(z, t), self.switched)
         if out:
             self.last_answer = out[-1][1].estimate
