@@ -241,8 +241,7 @@ def linearised(model: LimbModel, X):
     (:func:`limbkin.model.exact.observe_rows`)."""
     X = np.ascontiguousarray(X, float)
     kind, seg, dist = model.sensor_table()
-    m = len(kind) * 2 - int(np.sum(kind == 1))
-    hv, H = np.empty((len(X), m)), np.empty((len(X), m, 6))
+    hv, H = np.empty((len(X), model.n_obs)), np.empty((len(X), model.n_obs, 6))
     exact.observe_rows(X, kind, seg, dist, float(model.upper_length), float(model.gravity), hv, H)
     return hv, H
 
