@@ -271,6 +271,22 @@ class FixedLagSolver:
         self._pending = [inputs, self._solve_steps(*inputs), 0]
         self._last_solve = float(self._t[-1])
 
+    def applied(self, due: bool):
+        """The solves applied at this sample, oldest first, after :meth:`receive` said
+        whether one is ``due``: a pending sliced solve advanced by ``fit_passes`` (to its
+        end where the next is due), then the due one begun and run whole (``fit_passes``
+        = 0) or its first passes.  A generator: the caller answers and settles each solve
+        before the next begins (its window starts after what was answered)."""
+        if self._pending is not None:
+            sol = self.advance(None if due else self.fit_passes)
+            if sol is not None:
+                yield sol
+        if due:
+            self.begin()
+            sol = self.advance(self.fit_passes or None)
+            if sol is not None:
+                yield sol
+
     def advance(self, passes: int | None) -> Solve | None:
         """Run up to ``passes`` RTS passes of the pending solve (None: all that are left);
         returns its :class:`Solve` once applied, else None."""
@@ -432,17 +448,9 @@ class FixedLagSmoother:
         a pending solve that ends here (``fit_passes`` > 0), then those of a solve due
         here that runs whole (``fit_passes`` = 0)."""
         sv = self.solver
-        due = sv.receive(z, time).solve_due
         out = []
-        if sv.pending:
-            sol = sv.advance(None if due else sv.fit_passes)
-            if sol is not None:
-                out += self._answer(sol, final=False)
-        if due:
-            sv.begin()
-            sol = sv.advance(sv.fit_passes or None)
-            if sol is not None:
-                out += self._answer(sol, final=False)
+        for sol in sv.applied(sv.receive(z, time).solve_due):
+            out += self._answer(sol, final=False)
         return out
 
     def flush(self) -> list[Estimate]:

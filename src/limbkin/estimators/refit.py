@@ -119,23 +119,15 @@ class RefitFilter(OnlineFilter):
         return self.solver.n_hold_fallbacks
 
     def answer(self, z, time) -> RefitAnswer:
-        """The sample through the solver: where a solve ends at this sample, its mixture's
-        moments there (the bridge restarts from its best minimum); where a pending sliced
-        solve ends (``fit_passes`` > 0, its window ending some samples ago), the bridge
-        restarted from it and stepped again up to this sample; else the bridge's estimate.
-        The last solve's minor-mode mass goes with the bridge's answers."""
+        """The sample through the solver: where a solve is applied at this sample, its
+        mixture's moments at its newest sample -- this one, or for a sliced solve
+        (``fit_passes`` > 0) its window's end, carried to this sample by a bridging C-EKF
+        (:meth:`FixedLagSolver.carried`); the bridge restarts from its best minimum.  Else
+        the bridge's estimate, with the last solve's minor-mode mass."""
         sv = self.solver
-        due = sv.receive(z, time).solve_due
-        solved = None                  # (solve, its moments at its newest sample)
-        if sv.pending:
-            sol = sv.advance(None if due else sv.fit_passes)
-            if sol is not None:
-                solved = (sol, self._settle(sol))
-        if due:
-            sv.begin()
-            sol = sv.advance(sv.fit_passes or None)
-            if sol is not None:
-                solved = (sol, self._settle(sol))
+        solved = None                  # (the last solve applied, its moments at its newest sample)
+        for sol in sv.applied(sv.receive(z, time).solve_due):
+            solved = (sol, self._settle(sol))
         est = sv.latest
         if solved is None:
             return RefitAnswer(est, False, est.mean, est.cov, self._minor)
