@@ -50,6 +50,10 @@ class Answer(NamedTuple):
     jump: bool
     fallback: bool = False
 
+    def as_fallback(self) -> "Answer":
+        """This answer flagged ``fallback``."""
+        return self._replace(fallback=True)
+
 
 class GuardedStream:
     """Stream samples through ``make(seed, x0)`` estimators with the health checks
@@ -113,9 +117,10 @@ class GuardedStream:
         """Go on with another estimator maker ``make`` of ``kind`` (``online`` or ``lagged``):
         the answers the current estimator still owes are given now (returned), then the
         new estimator starts, with a seed of its own as after a gap, from the last answer
-        given (the newest of those, else ``last``): from its state where the method takes one (``set_state``:
-        the EKF and C-EKF predict the next sample from its mean, covariance and time),
-        else from a prior centred on its mean; from the prior when there is none.  The
+        given (the newest of those, else ``last``): from its state where the method takes
+        one (``set_state``: the EKF and C-EKF predict the next sample from its mean,
+        covariance and time), else from a prior centred on its mean; from the prior when
+        there is none.  The
         screening and the checks' window carry on, so the checks see one stream.  Used by
         the home hub to switch a wearer that falls behind (:mod:`limbkin.service.wearer`)."""
         out = self.flush() if self.est is not None else []

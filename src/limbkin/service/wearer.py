@@ -190,7 +190,7 @@ class WearerPipeline:
     def _pair(self, answers, fallback):
         """(seq, answer) pairs of the stream's answers, oldest first, flagged ``fallback``
         when it is set."""
-        return [(self.fed.pop(0), a._replace(fallback=True) if fallback else a) for a in answers]
+        return [(self.fed.pop(0), a.as_fallback() if fallback else a) for a in answers]
 
     def accept(self, seq, t, Z) -> list[tuple]:
         """The samples that are new (not duplicates, not older than the next seq due),
