@@ -182,9 +182,74 @@ def _time(table, path, rows) -> np.ndarray:
     return t
 
 
+#: the missing-value spellings the fast reader knows (the strict one compares any case)
+_FAST_MISSING = ["", "nan", "NaN", "NAN", "Nan", "na", "NA", "Na", "n/a", "N/A", "N/a", "n/A"]
+
+
+def _fast_recording(path, channels):
+    """(header, time, Z) of a recording CSV through pyarrow's parser, or None wherever the
+    file is not plainly well formed (a duplicate or missing column, a cell it cannot read
+    as a number, a short or long row, an infinite value, a bad time column, ...): then
+    :func:`read_recording` reads it with the strict reader, whose message names the row.
+    Why: the strict reader holds every cell as text (some 700 bytes per sample of a 7-column
+    file), pyarrow the numbers only; where both read a file they give the same floats."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    try:
+        with open(path, "rb") as f:
+            head = f.readline(1 << 16).decode("utf-8-sig").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    header = [c.strip() for c in head.split(",")]
+    if (not header or header[0] != "time" or len(set(header)) != len(header) or '"' in head
+            or any(c not in header for c in channels)):
+        return None
+    cols = ["time", *channels]
+    try:
+        table = pacsv.read_csv(
+            path, read_options=pacsv.ReadOptions(column_names=header, skip_rows=1),
+            parse_options=pacsv.ParseOptions(newlines_in_values=False),
+            convert_options=pacsv.ConvertOptions(   # other columns as text: UTF-8 checked
+                column_types={c: pa.float64() if c in cols else pa.string() for c in header},
+                null_values=_FAST_MISSING, quoted_strings_can_be_null=True))
+    except (pa.ArrowException, OSError, UnicodeDecodeError):
+        return None
+    if table.num_rows == 0:
+        return None
+    t = table.column("time").to_numpy(zero_copy_only=False).astype(float)
+    Z = np.column_stack([table.column(c).to_numpy(zero_copy_only=False).astype(float)
+                         for c in channels])
+    del table
+    if (not np.all(np.isfinite(t)) or np.any(np.abs(t) > TIME_LIMIT) or np.any(np.diff(t) <= 0)
+            or np.isinf(Z).any()):
+        return None
+    return header, t, Z
+
+
 def read_recording(path, channels, warn=None):
-    """Time (T,) and observations (T, m) ordered as ``channels``; NaN where missing."""
+    """Time (T,) and observations (T, m) ordered as ``channels``; NaN where missing.  A
+    plainly well-formed file is read by pyarrow (:func:`_fast_recording`), anything else by
+    the strict reader, which names the file, row and column of the problem."""
     warn = warn or (lambda msg: print(f"limbkin: warning: {msg}", file=sys.stderr))
+    fast = _fast_recording(path, channels)
+    if fast is not None:
+        header, t, Z = fast
+    else:
+        t, Z, header = _strict_recording(path, channels)
+    extra = [c for c in header[1:] if c not in channels]
+    if extra:   # warnings after every check: an error comes alone
+        warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
+    n_miss = int(np.isnan(Z).sum())
+    if n_miss:
+        rows = int(np.isnan(Z).any(axis=1).sum())
+        warn(f"{path}: {n_miss} missing values in {rows} rows: those channels are skipped "
+             "there and the rows flagged in the output (n_missing)")
+    return t, Z
+
+
+def _strict_recording(path, channels):
+    """:func:`read_recording`'s reading by the strict reader: (time, Z, header)."""
     table, rows = _read_table(path)
     t = _time(table, path, rows)
     missing = [c for c in channels if c not in table]
@@ -195,15 +260,7 @@ def read_recording(path, channels, warn=None):
     # a finite reading beyond any sensor's range is carried: the health screening flags it
     # 'rejected' and no estimator uses it (limbkin.health.screening)
     Z = np.column_stack([_numeric(table, c, path, rows, allow_missing=True) for c in channels])
-    extra = [c for c in list(table)[1:] if c not in channels]
-    if extra:   # warnings after every check: an error comes alone
-        warn(f"{path}: columns not in the layout are ignored: {', '.join(extra)}")
-    n_miss = int(np.isnan(Z).sum())
-    if n_miss:
-        rows = int(np.isnan(Z).any(axis=1).sum())
-        warn(f"{path}: {n_miss} missing values in {rows} rows: those channels are skipped "
-             "there and the rows flagged in the output (n_missing)")
-    return t, Z
+    return t, Z, list(table)
 
 
 def read_states(path, with_sd=False):
