@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -34,7 +35,10 @@ def plan_from(a) -> P.Plan:
                       train_per_source=1, train_duration=10.0, subject_folds=2)
     extra = tuple((lay, "table6-2") for lay in ("IAG", "IA"))
     return P.Plan(seeds=a.seeds, duration=a.duration, extra=extra,
-                  methods=tuple(a.methods.split(",")) if a.methods else P.DEFAULT_METHODS)
+                  methods=tuple(a.methods.split(",")) if a.methods else P.DEFAULT_METHODS,
+                  parts=tuple(a.parts.split(",")),
+                  compare=tuple(a.compare.split(",")) if a.compare else
+                  (() if a.compare == "" else P.COMPARE_METHODS))
 
 
 def rows_from_json(doc):
@@ -92,7 +96,12 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="a small plan (minutes)")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--duration", type=float, default=20.0)
-    p.add_argument("--methods", help="comma-separated METHOD[+TRANSITION] (default: the recommended ones and c-erpf)")
+    p.add_argument("--methods", help="comma-separated METHOD[+TRANSITION][@SETTING=VALUE...] (default: the "
+                                     "recommended ones and c-erpf; a setting scores a variant, e.g. "
+                                     "lag-smoother+human-adl@fit_window_s=15)")
+    p.add_argument("--parts", default="folds,shipped", help="folds, shipped or both (default)")
+    p.add_argument("--compare", help="comma-separated specs scored on their shipped parts only "
+                                     "(default: the earlier recommendations; '' for none)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", help="also write the rows to this JSON file")
     p.add_argument("--from-json", help="write the page from the rows of an earlier --json run")
@@ -106,7 +115,11 @@ def main(argv=None):
         with process_pool(a.workers) as pool:
             rows = P.run_protocol(plan, pool=pool, log=lambda s: print(s, file=sys.stderr, flush=True))
         el = time.time() - t0
-    cmd = "python experiments/generalisation.py" + (" --quick" if a.quick else "")
+    args = sys.argv[1:] if argv is None else list(argv)
+    for flag in ("--json", "--from-json", "--out"):     # where the rows went, not what ran
+        while flag in args and args.index(flag) + 1 < len(args):
+            del args[args.index(flag):args.index(flag) + 2]
+    cmd = " ".join(["python experiments/generalisation.py", *map(shlex.quote, args)])
     text = page(plan, rows, cmd, el)
     Path(a.out).write_text(text)
     if a.json:

@@ -116,3 +116,32 @@ def test_reproduce_generalisation_runs_the_protocol_from_the_command_line(capsys
     assert "#### c-erpf · I2A" in out and "| human-trunk |" in out and "| strokes |" in out
     assert main(["reproduce", "--table", "generalisation", "--methods", "c-erpf+walking"]) == 2
     assert "unknown method 'c-erpf+walking'" in capsys.readouterr().err
+
+
+def test_a_spec_scores_a_method_variant_with_its_settings():
+    """``METHOD+TRANSITION@KEY=VALUE``: the variant's settings reach the estimator (the
+    same case run with them directly gives the same answers, and differs from the method's
+    defaults), its sd factors are looked up under the whole spec (none shipped for a
+    variant: raw bands), and a setting the method does not declare is refused by name."""
+    from limbkin import Recording, estimate
+    from limbkin.evaluation.protocol import spec_options
+    from limbkin.model import with_regimes
+
+    assert spec_options("lag-smoother+human-adl@fit_window_s=10@split_every=5") == (
+        "lag-smoother+human-adl", {"fit_window_s": 10, "split_every": 5})
+    assert spec_options("c-erpf@ess_threshold=0.3") == ("c-erpf", {"ess_threshold": 0.3})
+    for bad, key in (("lag-smoother+human@windo=3", "windo"), ("lag-smoother@fit_window_s", "KEY=VALUE"),
+                     ("lag-smoother@fit_window_s=ten", "ten")):
+        with pytest.raises(InputError, match=key):
+            spec_options(bad)
+    case = Case("strokes", "table3", "I2A", 0, duration=8.0)
+    spec = "lag-smoother+human-adl@fit_window_s=6@split_every=3"
+    cd, res = run_case(case, spec, SHIPPED["human-adl"])
+    model = with_regimes(cd.model, SHIPPED["human-adl"].regimes_for("human-adl"))
+    same = estimate(Recording(cd.time, cd.Z, model), "lagged", method="lag-smoother",
+                    transition="layout", seed=case.seed, fit_window_s=6, split_every=3,
+                    calibrated_sd=False)
+    np.testing.assert_array_equal(res.mean, same.mean)
+    np.testing.assert_array_equal(res.sd, same.sd)
+    _, default = run_case(case, "lag-smoother+human-adl", SHIPPED["human-adl"])
+    assert np.max(np.abs(default.mean - res.mean)) > 1e-6

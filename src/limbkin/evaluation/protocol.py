@@ -34,6 +34,7 @@ the motion does not depend on the layout, so the layouts of one case see the sam
 """
 from __future__ import annotations
 
+import ast
 import zlib
 from dataclasses import dataclass, field, replace
 
@@ -180,8 +181,29 @@ def check_held_out(parts: FittedParts, case: Case) -> None:
         raise SplitError(f"fitted parts {parts.name!r} saw {who}: cannot score case {case}")
 
 
+def spec_options(spec: str) -> tuple[str, dict]:
+    """A spec ``METHOD[+TRANSITION][@KEY=VALUE...]`` split into ``METHOD[+TRANSITION]`` and
+    its method settings (each VALUE a Python literal: ``@fit_window_s=10@split_every=5``),
+    checked against the method's declared settings.  Why: a variant of a method is scored
+    under the same folds as the method, its sd factors fitted per fold like the method's."""
+    base, *pairs = spec.split("@")
+    name = base.partition("+")[0]
+    opts = {}
+    for pair in pairs:
+        key, eq, text = pair.partition("=")
+        if not eq or not key:
+            raise InputError(f"protocol: method setting {pair!r} in {spec!r}: expected KEY=VALUE")
+        if name in METHODS and key not in METHODS[name].options:
+            raise InputError(f"protocol: {name} has no setting {key!r} (in {spec!r})")
+        try:
+            opts[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise InputError(f"protocol: setting {key} in {spec!r}: {text!r} is not a literal") from None
+    return base, opts
+
+
 def _method(spec: str):
-    name, _, transition = spec.partition("+")
+    name, _, transition = spec_options(spec)[0].partition("+")
     if name not in METHODS:
         raise InputError(f"protocol: unknown method {name!r}")
     return name, transition or "layout"
@@ -189,13 +211,14 @@ def _method(spec: str):
 
 def _model_for(spec: str, base: LimbModel, parts: FittedParts) -> tuple[str, LimbModel, dict]:
     name, transition = _method(spec)
+    settings = spec_options(spec)[1]
     if transition == "layout":
-        return name, base, {}
+        return name, base, settings
     opts = {}
     if "sd_factors" in METHODS[name].options:
         f = parts.sd_factors.get(spec)
         opts = {"sd_factors": f} if f is not None else {"calibrated_sd": False}
-    return name, with_regimes(base, parts.regimes_for(transition)), opts
+    return name, with_regimes(base, parts.regimes_for(transition)), {**settings, **opts}
 
 
 def run_case(case: Case, spec: str, parts: FittedParts, errors: SensorErrors = SensorErrors(),
@@ -206,8 +229,8 @@ def run_case(case: Case, spec: str, parts: FittedParts, errors: SensorErrors = S
     check_held_out(parts, case)
     cd = make_case(case, errors, data)
     name, model, opts = _model_for(spec, cd.model, parts)
-    if raw and opts:
-        opts = {"calibrated_sd": False}
+    if raw and "sd_factors" in METHODS[name].options and _method(spec)[1] != "layout":
+        opts = {**spec_options(spec)[1], "calibrated_sd": False}
     mode = "offline" if METHODS[name].kind == "offline" else (
         "lagged" if METHODS[name].kind == "lagged" else "online")
     res = estimate(Recording(cd.time, cd.Z, model), mode, method=name, transition="layout",
