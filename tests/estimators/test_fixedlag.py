@@ -284,3 +284,63 @@ def test_fit_passes_must_be_a_whole_number():
     for bad in (-1, 1.5):
         with pytest.raises(InputError, match="fit_passes"):
             FixedLagSmoother(m, fit_passes=bad)
+
+
+def test_continued_minimum_keeps_the_minimum_and_holds_its_upper_arm_over_the_new_samples():
+    """The start that continues a minimum X of the last solve (window from sample 10) over
+    a window from sample 14: X where it reaches, then the warm fit's forearm (absolute angle,
+    rate, acceleration) with the upper arm still at X's last phi1."""
+    from limbkin.estimators.fixedlag import continued_minimum
+
+    m = LimbModel.preset("I2A")
+    rng = np.random.default_rng(3)
+    X = rng.uniform(0.2, 0.9, (20, 6))             # samples 10..29
+    fit = rng.uniform(0.2, 0.9, (26, 6))           # samples 14..39
+    out = continued_minimum(m, X, 10, 14, fit)
+    assert out.shape == fit.shape
+    np.testing.assert_array_equal(out[:16], X[4:])
+    new = out[16:]
+    np.testing.assert_allclose(new[:, 0], X[-1, 0])
+    np.testing.assert_allclose(new[:, 0] + new[:, 3], fit[16:, 0] + fit[16:, 3])
+    np.testing.assert_allclose(new[:, [1, 2]], 0.0)
+    np.testing.assert_allclose(new[:, 4], fit[16:, 1] + fit[16:, 4])
+    np.testing.assert_allclose(new[:, 5], fit[16:, 2] + fit[16:, 5])
+
+
+def test_split_every_searches_the_splits_afresh_every_nth_solve(monkeypatch):
+    """split_every = 3: the first solve and every third after it search the neutral splits
+    (their ``iterations`` each), the solves between continue the last solve's minima with
+    the warm start's few iterations, so they run fewer RTS passes; split_every = 1 searches
+    at every solve."""
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=5, motion="reaching")
+    calls = count_rts_passes(monkeypatch)
+    search = 15 * 2                              # iterations x the two neutral splits
+
+    def passes_per_solve(**kw):
+        f = FixedLagSmoother(model, lag_s=1.0, every_s=1.0, fit_window_s=5.0, **kw)
+        out, before = [], calls[0]
+        for k in range(len(rec.time)):
+            f.push(rec.Z[k], rec.time[k])
+            if calls[0] > before:
+                out.append(calls[0] - before)
+            before = calls[0]
+        return np.array(out)
+
+    every = passes_per_solve(split_every=1)
+    third = passes_per_solve(split_every=3)
+    assert len(every) == len(third) == 11
+    assert np.all(every >= search)
+    fresh = np.arange(len(third)) % 3 == 0
+    assert np.all(third[fresh] >= search), third
+    assert np.all(third[~fresh] < search), third
+    assert third.sum() < every.sum()
+
+
+def test_split_every_and_bridge_backend_are_checked():
+    m = LimbModel.preset("I2A")
+    for bad in (0, 2.5):
+        with pytest.raises(InputError, match="split_every"):
+            FixedLagSmoother(m, split_every=bad)
+    with pytest.raises(InputError, match="bridge_backend"):
+        FixedLagSmoother(m, bridge_backend="cuda")

@@ -15,7 +15,11 @@ The solve (:class:`FixedLagSolver`), every ``every_s`` seconds at the newest sam
    (:func:`~limbkin.estimators.smoothing.neutral_split_start`, one per ``split_starts``
    angle, ``iterations``); when the warm fit's cost per sample exceeds ``HOLD_FALLBACK``
    times the last solve's (the bridge diverged), the previous trajectory held still over
-   the new samples is fitted too (``hold_start``);
+   the new samples is fitted too (``hold_start``); with ``split_every`` > 1 only every
+   ``split_every``-th solve searches the neutral splits, and the solves between start
+   instead from the last solve's other minima, each continued over the new samples
+   (:func:`continued_minimum`, ``warm_iterations``) -- fewer passes, but a split that
+   drifts in continuous motion is found again only at the next search;
 4. the Levenberg-Marquardt IEKS (:func:`~limbkin.estimators.smoothing.ieks`) fits each
    start under one Q (the regimes' moment-matched mixture); the distinct minima are
    weighted by exp(-J) (:func:`~limbkin.estimators.mapsmoother.distinct_minima`);
@@ -80,9 +84,13 @@ class SolveSettings:
     seconds over the last ``fit_window_s`` seconds, the neutral ``split_starts``, the IEKS
     ``iterations`` (``warm_iterations`` from the warm start), ``merge_tol`` between distinct
     minima, the ``hold_start`` fallback, the bands' ``band_temperature``, the regime
-    refinement's ``regime_rounds`` and ``regime_iterations``, and ``fit_passes``: the RTS
+    refinement's ``regime_rounds`` and ``regime_iterations``, ``fit_passes``: the RTS
     passes of a pending solve run per sample (module doc, "Sliced solves"; 0: each solve
-    whole at the sample it is due)."""
+    whole at the sample it is due), and ``split_every``: the neutral splits are searched
+    afresh at every ``split_every``-th solve, the solves between continue the last solve's
+    other minima instead (module doc, step 3; 1: a fresh search at every solve), and
+    ``bridge_backend``: the bridging C-EKF's steps, ``numba`` (compiled) or ``numpy`` (the
+    reference; the two differ at round-off, which the fits carry on)."""
 
     every_s: float = 1.0
     fit_window_s: float = 30.0
@@ -95,6 +103,8 @@ class SolveSettings:
     regime_rounds: int = REGIME_ROUNDS
     regime_iterations: int = REGIME_ITERATIONS
     fit_passes: int = 0
+    split_every: int = 1
+    bridge_backend: str = "numpy"
 
 
 @dataclass(frozen=True)
@@ -105,6 +115,20 @@ class LagSettings(SolveSettings):
     lag_s: float = LAG_S
     calibrated_sd: bool = True
     sd_factors: tuple | None = None
+
+
+def continued_minimum(model: LimbModel, X, start: int, a: int, fit):
+    """A start for the window [a, ...] that continues a minimum ``X`` of the last solve
+    (its window began at sample ``start`` <= a): X where it reaches, then ``fit``'s forearm
+    (the warm fit over the new samples) with the upper arm held still at X's last phi1
+    (:func:`~limbkin.estimators.smoothing.neutral_split_start`).  Why: a solve a second later
+    sees the same minima a second longer, and a start inside each basin needs the few
+    iterations of the warm start instead of a search from the neutral splits."""
+    X = np.asarray(X, float)
+    out = neutral_split_start(model, fit, float(X[-1, 0]))
+    n_old = start + len(X) - a
+    out[:n_old] = X[a - start:]
+    return out
 
 
 def solve_settings(settings) -> SolveSettings:
@@ -165,6 +189,10 @@ class FixedLagSolver:
             raise InputError("iterations: expected at least 1")
         if int(s.fit_passes) < 0 or int(s.fit_passes) != s.fit_passes:
             raise InputError(f"fit_passes: expected a whole number >= 0, got {s.fit_passes}")
+        if int(s.split_every) < 1 or int(s.split_every) != s.split_every:
+            raise InputError(f"split_every: expected a whole number >= 1, got {s.split_every}")
+        if s.bridge_backend not in ("numba", "numpy"):
+            raise InputError(f"bridge_backend: expected numba or numpy, got {s.bridge_backend!r}")
         if not (np.isfinite(s.band_temperature) and s.band_temperature >= 1.0):
             raise InputError(f"band_temperature: expected a number >= 1, got {s.band_temperature}")
         self.model = model
@@ -177,11 +205,11 @@ class FixedLagSolver:
         self.hold_start = bool(s.hold_start)
         self.band_temperature = float(s.band_temperature)
         self.fit_passes = int(s.fit_passes)
+        self.split_every = int(s.split_every)
         self.regime_rounds, self.regime_iterations = regime_settings(model, s.regime_rounds,
                                                                      s.regime_iterations)   # step 5
-        # the NumPy reference step: the solves start from this bridge, and its compiled step
-        # differs at round-off, which the fits carry on (the recorded outputs stay as they are)
-        self._ekf = CEKF(self.single, x0=self.x0, backend="numpy")
+        self.bridge_backend = s.bridge_backend
+        self._ekf = CEKF(self.single, x0=self.x0, backend=self.bridge_backend)
         # the posture prior as a second update of the bridging C-EKF: (H, mu, sd^2) or None
         self._bridge_posture = (model.posture.update_rows()
                                 if bridge_posture and model.posture is not None else None)
@@ -190,6 +218,8 @@ class FixedLagSolver:
         self.answered = 0         # global index of the first sample not yet answered
         self._prior = None        # (m0, P0) of the first window
         self._sol = None          # the last solve's best minimum: (a, X (n, 6), P (n, 6, 6), J / n)
+        self._others = None       # the last solve's other minima: (a, means (M - 1, n, 6))
+        self._solves = 0          # solves begun
         self._last_solve = None   # time of the newest sample of the last solve begun
         self._pending = None      # a sliced solve begun, not yet applied: [inputs, steps, passes run]
         self.latest = None        # the bridge's estimate of the newest sample
@@ -270,6 +300,7 @@ class FixedLagSolver:
         inputs = self._window()
         self._pending = [inputs, self._solve_steps(*inputs), 0]
         self._last_solve = float(self._t[-1])
+        self._solves += 1
 
     def applied(self, due: bool):
         """The solves applied at this sample, oldest first, after :meth:`receive` said
@@ -321,7 +352,8 @@ class FixedLagSolver:
 
     def _window(self):
         """The pending solve's inputs, taken at the newest sample k: (a, k, times, Z, warm
-        start, prior (m0, P0), the last solution or None)."""
+        start, prior (m0, P0), the last solution or None, the last solve's other minima to
+        continue, or None for a fresh search of the splits)."""
         t = np.array(self._t)
         k = self.newest
         a = self._base + int(np.searchsorted(t, t[-1] - self.window_s, "left"))
@@ -335,9 +367,10 @@ class FixedLagSolver:
         warm = kin.unwrap_state(self._ext[a - self._base:])
         tt = t[a - self._base:]
         ZZ = np.array(self._z[a - self._base:])
-        return a, k, tt, ZZ, warm, (m0, P0), self._sol
+        fresh = self._sol is None or self._solves % self.split_every == 0
+        return a, k, tt, ZZ, warm, (m0, P0), self._sol, None if fresh else self._others
 
-    def _solve_steps(self, a, k, tt, ZZ, warm, prior, last):
+    def _solve_steps(self, a, k, tt, ZZ, warm, prior, last, others):
         """Steps 3-5 of the module doc as a generator of RTS passes; at its end the solution
         is applied (:meth:`_apply`) and the :class:`Solve` returned."""
         md = self.single
@@ -358,11 +391,18 @@ class FixedLagSolver:
             hold[n_old:, list(kin.RATE_INDICES)] = 0.0
             sols.append((yield from ieks_steps(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F,
                                                covariance=cov)))
-        # neutral splits of the best warm *fit*: its new second already follows the data
+        n_holds = len(sols) - 1
+        # neutral splits of the best warm *fit*: its new second already follows the data;
+        # or the last solve's other minima, each continued over the new samples
         fit = min(sols, key=lambda s: s[2])[0]
-        for c in self.split_starts:
-            sols.append((yield from ieks_steps(md, tt, ZZ, neutral_split_start(md, fit, c), m0, P0,
-                                               self.iterations, F=F, covariance=cov)))
+        if others is None:
+            starts, iterations = [neutral_split_start(md, fit, c) for c in self.split_starts], self.iterations
+        else:
+            starts, iterations = [continued_minimum(md, X, others[0], a, fit) for X in others[1]], \
+                self.warm_iterations
+        for X0 in starts:
+            sols.append((yield from ieks_steps(md, tt, ZZ, X0, m0, P0, iterations, F=F,
+                                               covariance=cov)))
         J, means, covs = distinct_minima(sols, self.merge_tol)
         j_mixture = J[0] / len(tt)       # the hold fallback compares costs under one Q
         J, means, covs = yield from refine_steps(md, self.model.regimes, tt, ZZ, (J, means, covs),
@@ -370,7 +410,8 @@ class FixedLagSolver:
                                                  self.regime_iterations, self.merge_tol)
         w, band_w = minima_weights(J), minima_weights(J, self.band_temperature)
         # (after the last pass: running a restored solve's passes again repeats nothing else)
-        self.n_hold_fallbacks += len(sols) - 1 - len(self.split_starts)
+        self.n_hold_fallbacks += n_holds
+        self._others = (a, means[1:])
         self._apply(a, k, kin.wrap_state(means[0]), covs[0], j_mixture)
         return Solve(a, k, w, band_w, means, covs)
 
@@ -404,7 +445,7 @@ class FixedLagSolver:
     def carried(self, mean, cov, k: int) -> Estimate:
         """Moments (mean, cov) of sample k carried to the newest sample by a bridging C-EKF
         over the samples after k (a sliced solve's answer where it ends after its window)."""
-        e = CEKF(self.single, backend="numpy")
+        e = CEKF(self.single, backend=self.bridge_backend)
         e.set_state(mean, cov, self._t[k - self._base])
         est = None
         for _, est in self._step_again(e, k):
