@@ -278,12 +278,13 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
     RBPF 512 particles; the same as ``refit-rbpf``'s computing) fed a simulated
     reaching recording sample by sample: the computing time of each second of data (the
     pushes or steps of its 50 samples, some of which run the fits), for the seconds after
-    the 30 s window has filled (the steady cost), and for those before; and each sample's
+    the method's fit window has filled (15 s for ``lag-smoother``, 30 s for the refit
+    filters; the steady cost), and for those before; and each sample's
     own time in the steady part (the refit filter's samples that run a fit take longest).
     Returns (steady, filling, per-sample steady) arrays."""
     from limbkin.estimators import FixedLagSmoother, RefitFilter, RefitPool
-    from limbkin.estimators.fixedlag import SolveSettings
     from limbkin.model import with_regimes
+    from limbkin.registry import METHODS
     from limbkin.model.regimes import HUMAN
 
     sensors = LimbModel.preset("I2A")
@@ -296,7 +297,7 @@ def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed
     each, _ = _feed(getattr(cls(model, x0=rec.truth[0]), verb), rec.time, rec.Z)
     per = np.zeros(int(np.ceil(duration)))
     np.add.at(per, np.minimum((rec.time - rec.time[0]).astype(int), len(per) - 1), each)
-    filled = int(SolveSettings.fit_window_s) + 1
+    filled = int(METHODS[method].settings().fit_window_s) + 1
     return per[filled:], per[1:filled], each[rec.time - rec.time[0] >= filled]
 
 
@@ -390,7 +391,7 @@ def recommended_rows(seconds: float = 90.0, *, layout: str = "I2A", seed: int = 
     (``vs_c_erpf``), and whether the row meets the target (``meets``).  The offline row is
     measured at half the recording and the whole (``lengths``: the two rows; the whole's
     figures are the row's).  ``settle_s``: the streams' start left out of their steady cost
-    (None: the fit window of the lag and refit methods, plus a second).  Every method is
+    (None: the longest fit window, the refit methods' 30 s, plus a second).  Every method is
     first run on a ``warm_s`` recording of another seed (compilation outside the timings)."""
     from limbkin import MODES, recommend
     from limbkin.estimators.fixedlag import SolveSettings
@@ -509,7 +510,7 @@ def run(quick: bool = False, out=print):
     steady, filling, _ = streaming_seconds("lag-smoother", 36.0 if quick else 90.0)
     med = float(np.median(steady))
     out(f"lag-smoother, human regimes, 2 s late: {med:.3f} s of computing per second of data "
-        f"once its 30 s window has filled (median of {len(steady)} s, worst {steady.max():.3f} s; "
+        f"once its 15 s window has filled (median of {len(steady)} s, worst {steady.max():.3f} s; "
         f"{np.median(filling):.3f} s while filling), {1.0 / med:.1f} wearers per core")
     refit, worst = {}, {}
     for method in ("refit-filter", "refit-pool"):

@@ -75,9 +75,13 @@ def write(fold, cases, parts) -> None:
     old = sd_factors.TABLE_PATH.read_text().splitlines()
     keep = [ln[2:] if ln.startswith("# ") else "" for ln in old if ln.startswith("#")]
     cut = next((i for i, h in enumerate(keep) if h.startswith("[human-adl]")), len(keep))
-    tab = {tr: ms for tr, ms in sd_factors.table().items() if tr not in TRANSITIONS}
-    for tr in TRANSITIONS:
-        tab[tr] = {s.partition("+")[0]: f for s, f in parts.sd_factors.items() if s.partition("+")[2] == tr}
+    tab = {tr: dict(ms) for tr, ms in sd_factors.table().items()}
+    for tr in TRANSITIONS:     # the methods fitted now replace theirs; the others' are kept
+        tab.setdefault(tr, {}).update({s.partition("+")[0]: f for s, f in parts.sd_factors.items()
+                                       if s.partition("+")[2] == tr})
+    only = sorted({sp.partition("+")[0] for sp in parts.sd_factors})
+    if set(only) != set(SD_METHODS):       # a refit of some methods: say whose factors are new
+        head[0] += f" (--methods {','.join(only)}; the other methods' factors as before)"
     sd_factors.TABLE_PATH.write_text(sd_factors.format_table(
         tab, keep[:cut] + ["[human-adl] and [human-adl-reverting]: " + head[0]] + head[1:]))
 

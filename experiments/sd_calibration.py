@@ -99,18 +99,22 @@ def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
     return out
 
 
-def provenance(regimes: str, methods) -> list[str]:
-    """The header lines of the table: what wrote it, at which commit, on which runs."""
+def provenance(regimes: str, methods, earlier=()) -> list[str]:
+    """The header lines of the table: what wrote it, at which commit, on which runs, after
+    the ``earlier`` lines of the table's header (what fitted the factors kept from before)."""
     commit = git_commit()
-    lines = ["Fitted sd factors per transition and method (limbkin.calibration.sd_factors).",
-             "Written by experiments/sd_calibration.py; do not edit by hand.",
-             f"last run: --regimes {regimes} --methods {','.join(methods)} at commit {commit};",
-             "simulated I2A, 50 s at 50 Hz, each run started at the true state; per method:"]
+    title = ["Fitted sd factors per transition and method (limbkin.calibration.sd_factors).",
+             "Written by experiments/sd_calibration.py; do not edit by hand."]
+    kept = [h for h in earlier if h not in title]
+    # before the [human-adl] lines, which experiments/human_adl.py rewrites from there on
+    cut = next((i for i, h in enumerate(kept) if h.startswith("[human-adl]")), len(kept))
+    lines = [f"refit: --regimes {regimes} --methods {','.join(methods)} at commit {commit};",
+             "  simulated I2A, 50 s at 50 Hz, each run started at the true state; per method:"]
     for m in methods:
         seeds = METHOD_SEEDS.get(m, TRAINING_SEEDS)
         lines.append(f"  {m}: seeds {seeds[0]}-{seeds[-1]}, motions "
                      f"{', '.join(METHOD_MOTIONS.get(m, MOTION_KINDS))}")
-    return lines
+    return title + kept[:cut] + lines + kept[cut:]
 
 
 def main(argv=None) -> int:
@@ -140,7 +144,10 @@ def main(argv=None) -> int:
     if a.write:
         table = {k: dict(v) for k, v in sd_factors.table().items()}
         table.setdefault(a.regimes, {}).update(fitted)
-        sd_factors.TABLE_PATH.write_text(sd_factors.format_table(table, provenance(a.regimes, methods)))
+        earlier = [ln[2:] if ln.startswith("# ") else "" for ln in
+                   sd_factors.TABLE_PATH.read_text().splitlines() if ln.startswith("#")]
+        sd_factors.TABLE_PATH.write_text(sd_factors.format_table(
+            table, provenance(a.regimes, methods, earlier)))
         print(f"wrote {sd_factors.TABLE_PATH}")
     return 0
 

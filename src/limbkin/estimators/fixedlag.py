@@ -110,8 +110,13 @@ class SolveSettings:
 @dataclass(frozen=True)
 class LagSettings(SolveSettings):
     """``lag-smoother``'s options: the solve's, the delay ``lag_s`` and the sd factors
-    (``calibrated_sd``, or ``sd_factors`` given explicitly)."""
+    (``calibrated_sd``, or ``sd_factors`` given explicitly).  Its window is 15 s and its
+    bridge compiled, where the refit filters keep 30 s and the NumPy reference: on the
+    generalisation protocol's folds the two gave the same accuracy to within 0.003 rad on
+    every I2A motion family, at half the computing (docs/results/lag-smoother-variants.md)."""
 
+    fit_window_s: float = 15.0
+    bridge_backend: str = "numba"
     lag_s: float = LAG_S
     calibrated_sd: bool = True
     sd_factors: tuple | None = None
@@ -464,7 +469,7 @@ class FixedLagSolver:
 
 
 @register("lag-smoother", kind="lagged", settings=LagSettings, posture=True,
-          summary="streaming MAP fits of the last 30 s; each sample answered lag_s (2 s) late")
+          summary="streaming MAP fits of the last 15 s; each sample answered lag_s (2 s) late")
 class FixedLagSmoother:
     """Streaming fixed-lag MAP smoother (module doc): :meth:`push` samples, receive the
     answers that became final; :meth:`flush` at the end; :meth:`smooth` for a recording."""
