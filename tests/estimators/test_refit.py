@@ -127,13 +127,19 @@ def test_refit_filter_options_and_bad_settings():
     raw = RefitFilter(model, calibrated_sd=False)
     assert raw.sd_scale is None and RefitFilter(model).sd_scale is not None
     assert RefitFilter(model, regime_rounds=0).solver.regime_rounds == 0
-    # the solve's defaults are lag-smoother's but for every_s (one declaration: SolveSettings)
+    # the solve's defaults are lag-smoother's but for every_s, the window and the bridge (one
+    # declaration: SolveSettings); refit-pool's solves run over lag-smoother's 15 s window
+    # with its compiled bridge, and reach the refit-rbpf inside it
     solve = RefitFilter(model).solver
     ref = FixedLagSmoother(model).solver
-    for k in ("window_s", "split_starts", "iterations", "warm_iterations", "merge_tol",
+    pool = RefitPool(model, n_particles=16).gated.refit.solver
+    for k in ("split_starts", "iterations", "warm_iterations", "merge_tol",
               "hold_start", "band_temperature", "regime_rounds", "regime_iterations"):
-        assert getattr(solve, k) == getattr(ref, k), k
-    assert solve.every_s == 0.5 and ref.every_s == 1.0
+        assert getattr(solve, k) == getattr(ref, k) == getattr(pool, k), k
+    assert solve.every_s == pool.every_s == 0.5 and ref.every_s == 1.0
+    assert solve.window_s == 30.0 and ref.window_s == pool.window_s == 15.0
+    assert solve.bridge_backend == "numpy" and ref.bridge_backend == pool.bridge_backend == "numba"
+    assert RefitPool(model, n_particles=16, fit_window_s=20.0).gated.refit.solver.window_s == 20.0
     with pytest.raises(InputError, match="lag_s"):
         RefitFilter(model, lag_s=1.0)
     with pytest.raises(InputError, match="every"):
@@ -246,7 +252,7 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
     answer's: the covariance check implies it.)"""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=4, motion="sinusoidal")
-    kw = dict(every_s=0.5, fit_window_s=4.0, x0=rec.truth[0], calibrated_sd=False)
+    kw = dict(every_s=0.5, fit_window_s=4.0, bridge_backend="numba", x0=rec.truth[0], calibrated_sd=False)
     pool = RefitPool(model, 64, seed=3, **kw)
     res = filter(pool, rec.time, rec.Z)
     rb = filter(RefitRBPF(model, 64, seed=3, **kw), rec.time, rec.Z)

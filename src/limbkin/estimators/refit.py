@@ -78,6 +78,19 @@ class GatedSettings(RefitSettings):
     backend: str = "numba"
 
 
+@dataclass(frozen=True)
+class PoolSettings(GatedSettings):
+    """``refit-pool``'s options: ``refit-rbpf``'s, with solves over the last 15 s and the
+    compiled bridging C-EKF (``refit-rbpf`` and ``refit-filter`` alone keep 30 s and the
+    NumPy reference): on the generalisation protocol's folds the pool's phi1 stayed within
+    0.006 of the 30 s window's on every motion family of I2A, IA and IAG but the noisy
+    protocol family's, at less computing (docs/results/fixed-lag-variants.md against the
+    folds' columns of docs/results/generalisation.md)."""
+
+    fit_window_s: float = 15.0
+    bridge_backend: str = "numba"
+
+
 class RefitAnswer(NamedTuple):
     """One sample through the refit filter: the bridging C-EKF's estimate, whether a solve
     ran, and the raw answer (mean (6,), cov (6, 6) before sd factors, minor-mode mass) --
@@ -235,7 +248,7 @@ class RefitRBPF(OnlineFilter):
                         collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=g.minor)
 
 
-@register("refit-pool", kind="online", settings=GatedSettings, particles=RBPF_PARTICLES, posture=True,
+@register("refit-pool", kind="online", settings=PoolSettings, particles=RBPF_PARTICLES, posture=True,
           summary="online: the equal-weight pool of refit-filter's and refit-rbpf's answers; best online")
 class RefitPool(OnlineFilter):
     """``refit-pool``: the equal-weight pool of ``refit-filter``'s and ``refit-rbpf``'s
@@ -255,8 +268,9 @@ class RefitPool(OnlineFilter):
                  x0=None, **options):
         super().__init__(model, x0)
         s = settings_for(self.method, options)
+        inner = {f.name: getattr(s, f.name) for f in fields(GatedSettings)}   # the pool's own
         self.gated = RefitRBPF(model, n_particles, seed=seed, x0=x0,
-                               **dict(options, calibrated_sd=False, sd_factors=None))
+                               **dict(inner, calibrated_sd=False, sd_factors=None))
         self.sd_scale = sd_factors_for(model, self.method, s.calibrated_sd, s.sd_factors)
 
     @property
