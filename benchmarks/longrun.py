@@ -9,9 +9,10 @@ block's end, the NaN count, and the angles' mean absolute error; then the first 
 blocks side by side: memory must stay flat, the time per sample flat, no NaN, and the
 error on the last block as on the first.
 
-``--hours 168`` is the week (about 30 M samples); the default is one hour.  Four minutes of
-it are a CI test (tests/health/test_longrun.py): the hour takes about 10 minutes of a core
-lagged and 20 online, more than CI can give it.
+``--hours 168`` is the week (about 30 M samples); the default is one hour.  The hour of the
+lagged method (about 5 minutes of a core) and four minutes of the online one (whose hour
+takes some 15 minutes of a core, more than CI can give it) are CI tests
+(tests/health/test_longrun.py).
 """
 from __future__ import annotations
 
