@@ -306,8 +306,8 @@ def soak(seconds: float = 86400.0, method: str = "c-ekf", every: float = 3600.0,
           f"{window} messages outstanding")
     if method == "c-ekf":
         print("(c-ekf: the cheapest online method; the recommended online method, refit-pool, costs "
-              "about 0.37 s of computing per second of data (benchmarks/bench.py), so a day through "
-              "it would take about 9 hours)")
+              "about 0.2 s of computing per second of data (benchmarks/bench.py), so a day through "
+              "it would take about 5 hours)")
     c = devices(broker.port, 1, on_estimates, on_status)
     rss0, brk0 = rss_mib(svc.pid), rss_mib(broker.proc.pid)
     print(f"start: service RSS {rss0:.1f} MiB, broker RSS {brk0:.1f} MiB (the service online, no sample yet)")
