@@ -344,3 +344,35 @@ def test_split_every_and_bridge_backend_are_checked():
             FixedLagSmoother(m, split_every=bad)
     with pytest.raises(InputError, match="bridge_backend"):
         FixedLagSmoother(m, bridge_backend="cuda")
+
+
+def test_a_checkpoint_from_before_split_every_restores_and_goes_on_as_before():
+    """A solver pickled before ``split_every`` and ``bridge_backend`` existed (those
+    attributes absent, a pending sliced solve's inputs without the minima to continue)
+    restores and gives the answers of a solver with split_every = 1 and its bridge's backend."""
+    import pickle
+
+    from limbkin.estimators.fixedlag import FixedLagSolver
+
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 8.0, 50.0, seed=6, motion="reaching")
+    kw = dict(lag_s=1.0, every_s=1.0, fit_window_s=5.0, fit_passes=2, bridge_backend="numpy")
+    ref, old = FixedLagSmoother(model, **kw), FixedLagSmoother(model, **kw)
+    cut = 260                                        # a sliced solve is pending here
+    for k in range(cut):
+        ref.push(rec.Z[k], rec.time[k])
+        old.push(rec.Z[k], rec.time[k])
+    assert old.solver.pending
+    state = old.solver.__getstate__()
+    for name in ("split_every", "bridge_backend", "_others", "_solves"):
+        del state[name]
+    state["_pending"][0] = state["_pending"][0][:7]
+    restored = FixedLagSolver.__new__(FixedLagSolver)      # as pickle.loads builds it
+    restored.__setstate__(pickle.loads(pickle.dumps(state)))
+    old.solver = restored
+    assert old.solver.split_every == 1 and old.solver.bridge_backend == "numpy"
+    for k in range(cut, len(rec.time)):
+        a, b = ref.push(rec.Z[k], rec.time[k]), old.push(rec.Z[k], rec.time[k])
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x.mean, y.mean)

@@ -86,7 +86,7 @@ class SolveSettings:
     minima, the ``hold_start`` fallback, the bands' ``band_temperature``, the regime
     refinement's ``regime_rounds`` and ``regime_iterations``, ``fit_passes``: the RTS
     passes of a pending solve run per sample (module doc, "Sliced solves"; 0: each solve
-    whole at the sample it is due), and ``split_every``: the neutral splits are searched
+    whole at the sample it is due), ``split_every``: the neutral splits are searched
     afresh at every ``split_every``-th solve, the solves between continue the last solve's
     other minima instead (module doc, step 3; 1: a fresh search at every solve), and
     ``bridge_backend``: the bridging C-EKF's steps, ``numba`` (compiled) or ``numpy`` (the
@@ -347,6 +347,14 @@ class FixedLagSolver:
         return state
 
     def __setstate__(self, state):
+        # a checkpoint from before split_every and bridge_backend: it goes on as it would have
+        # (a search at every solve, its own bridge's backend, no minima to continue)
+        state.setdefault("split_every", 1)
+        state.setdefault("bridge_backend", state["_ekf"].backend)
+        state.setdefault("_others", None)
+        state.setdefault("_solves", 0)
+        if state["_pending"] is not None and len(state["_pending"][0]) == 7:
+            state["_pending"][0] = (*state["_pending"][0], None)
         self.__dict__.update(state)
         if self._pending is not None:
             inputs, _, done = self._pending
