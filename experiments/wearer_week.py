@@ -440,11 +440,10 @@ def markdown(r: dict, header: str) -> str:
         "holds of 0.3–1.5 s and has no long rests, and interleaving them with rests would "
         "be new motion invented here. " + human_note(r),
         "",
-        "**One recording for the week.** `limbkin batch` takes one recording per wearer "
-        "(a wearer is a file's stem, `--wearer` names the wearer of a single file, and an "
-        "output folder holding a wearer refuses a run of that wearer from another input "
-        "file), so a wearer's daily files cannot go into one wearer's partitions. The "
-        "driver therefore writes the week day by day into one CSV whose clock starts at the "
+        "**One recording for the week.** `limbkin batch --wearer` also takes a wearer's "
+        "daily files (UNIX-stamped, parts named by file; docs/fleet.md); this page measures "
+        "the one-file form, which was the only one when it was first written. The "
+        "driver writes the week day by day into one CSV whose clock starts at the "
         f"first day's {WAKE_HOUR:02d}:00 (`--start`), the time stamps jumping over each "
         f"night. {night_note(r)}",
         "",

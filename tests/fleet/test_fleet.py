@@ -1,6 +1,7 @@
 """limbkin batch on a real Dask cluster: equal to limbkin estimate, chunked within the
 documented overlap effect, surviving a killed worker, resuming, and on a scheduler and
 workers started here (docs/fleet.md)."""
+import json
 import os
 import signal
 import socket
@@ -248,3 +249,50 @@ def test_a_scheduler_nobody_runs_is_an_input_error(tmp_path):
         run_fleet([rec], "I2A", tmp_path / "out", scheduler=f"tcp://127.0.0.1:{free_port()}",
                   connect_timeout=1.0)
     assert not (tmp_path / "out" / "manifest.json").exists()
+
+
+def test_one_wearers_daily_files_go_under_that_wearer(tmp_path, client):
+    """--wearer with a file per day (UNIX time): one wearer folder, each day's parts named
+    by their file, every sample once; a rerun with a third day computes only its chunks;
+    files that overlap in time, and a file first run as its wearer's only one, are refused
+    by name; a wearer's files need distinct stems."""
+    files = []
+    for k, day in enumerate(("2024-03-01", "2024-03-02", "2024-03-03")):
+        r = simulate(I2A, 20.0, 50.0, seed=20 + k)
+        p = tmp_path / f"{day}.csv"
+        frame = pd.DataFrame(r.Z, columns=list(r.channels))
+        frame.insert(0, "time", r.time + pd.Timestamp(day + "T08:00:00Z").timestamp())
+        frame.to_csv(p, index=False, float_format="%.6f")
+        files.append(p)
+    out = tmp_path / "out"
+    kw = dict(method="c-ekf", wearer="w1", client=client)
+    first = run_fleet(files[:2], "I2A", out, **kw)
+    assert (first.computed, first.parts, first.samples) == (2, 2, 2000)
+    got = sorted(str(f.relative_to(out)) for f in part_files(out))
+    assert got == ["wearer=w1/day=2024-03-01/part-2024-03-01-00000.parquet",
+                   "wearer=w1/day=2024-03-02/part-2024-03-02-00000.parquet"]
+    more = run_fleet(files, "I2A", out, **kw)
+    assert (more.computed, more.skipped) == (1, 2)
+    rows = read_parts(out)
+    assert set(rows["wearer"]) == {"w1"} and len(rows) == 3000 and rows["utc"].is_unique
+    # the same samples under a second name: refused before anything runs
+    twin = tmp_path / "again.csv"
+    twin.write_bytes(files[0].read_bytes())
+    with pytest.raises(InputError, match="overlap those of .*2024-03-01.csv"):
+        run_fleet([files[0], twin], "I2A", tmp_path / "o2", **kw)
+    # a store whose parts of a file were named part-<chunk> under --wearer (as limbkin named
+    # them before a wearer could have several files): refused, not written twice
+    old = tmp_path / "o3"
+    run_fleet([files[0]], "I2A", old, method="c-ekf", wearer="2024-03-01", client=client)
+    doc = json.loads((old / "manifest.json").read_text())
+    doc["parts"] = {rel.replace("wearer=2024-03-01", "wearer=w1"): {**e, "wearer": "w1"}
+                    for rel, e in doc["parts"].items()}
+    (old / "manifest.json").write_text(json.dumps(doc))
+    (old / "wearer=2024-03-01").rename(old / "wearer=w1")
+    with pytest.raises(InputError, match="as part-00000.parquet, this run names its parts part-2024-03-01-<chunk>"):
+        run_fleet([files[0]], "I2A", old, **kw)
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    (sub / "2024-03-01.csv").write_bytes(files[1].read_bytes())
+    with pytest.raises(InputError, match="distinct file stems"):
+        run_fleet([files[0], sub / "2024-03-01.csv"], "I2A", tmp_path / "o4", **kw)

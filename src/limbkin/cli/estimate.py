@@ -71,7 +71,9 @@ def add_parsers(sub) -> dict:
     bt.add_argument("--chunk-overlap", type=nonnegative_float, default=30.0, metavar="SECONDS",
                     help="context each chunk is estimated with before (and, lagged and "
                          "offline, after) its own samples (default 30)")
-    bt.add_argument("--wearer", help="wearer ID of a single recording (default: the file's stem)")
+    bt.add_argument("--wearer", help="wearer ID of the recordings (default: each file's stem); "
+                                     "several files of one wearer (e.g. one a day, in UNIX time) "
+                                     "go under it, their parts named by the file stems")
     bt.add_argument("--start", metavar="ISO8601",
                     help="UTC time of time 0 for recordings not stamped in UNIX seconds "
                          "(default 2000-01-01T00:00:00Z)")

@@ -33,7 +33,8 @@ import numpy as np
 
 from .. import __version__, registry
 from ..errors import InputError
-from .plan import DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S, chunks, parse_start, utc_ns, wearer_ids
+from .plan import (DEFAULT_CHUNK_S, DEFAULT_OVERLAP_S, chunks, parse_start, part_source, utc_ns,
+                   wearer_ids)
 from .store import Store, day_of, part_path, sha256_file, table
 
 #: seconds to wait for a scheduler (``--scheduler``) to answer and to have a worker
@@ -148,8 +149,9 @@ def run_fleet(recordings, layout, out, *, mode: str = "offline", method: str | N
     :func:`limbkin.estimate`; ``seed`` the first recording's seed (recording k uses
     ``seed + k``, its chunk j ``seed + k + CHUNK_SEED_STRIDE j``); ``chunk_s`` /
     ``overlap_s`` the chunks (:mod:`limbkin.fleet.plan`); ``start`` the ISO 8601 UTC time
-    of time 0 for recordings not stamped in UNIX seconds; ``wearer`` the ID of a single
-    recording (default: each file's stem); ``scheduler`` / ``workers`` / ``client`` the
+    of time 0 for recordings not stamped in UNIX seconds; ``wearer`` the ID of every
+    recording (default: each file's stem; one wearer's files must not overlap in time,
+    and their stems name the parts, :func:`~limbkin.fleet.plan.part_source`); ``scheduler`` / ``workers`` / ``client`` the
     cluster (see :func:`cluster_client`; a given ``client`` is used as it is);
     ``retries`` reruns of a task that raised; ``progress`` a bar on stderr.
 
@@ -207,6 +209,20 @@ def _bar():
     return tqdm(total=0, desc="batch", unit="chunk", file=sys.stderr, leave=False)
 
 
+def _check_disjoint(spans: list, u, path, wearer: str) -> None:
+    """One wearer's recordings in a run must not overlap in time (their samples would be
+    stored twice): an InputError naming both files, else this one's span joins ``spans``."""
+    first, last = int(u[0]), int(u[-1])
+    for a, b, other in spans:
+        if first <= b and a <= last:
+            span = lambda x, y: (f"{np.datetime_as_string(np.datetime64(x, 'ns'), 's')}Z to "
+                                 f"{np.datetime_as_string(np.datetime64(y, 'ns'), 's')}Z")
+            raise InputError(f"{path}: its samples ({span(first, last)}) overlap those of {other} "
+                             f"({span(a, b)}), both for wearer {wearer}: give one wearer's "
+                             "recordings time stamps in UNIX seconds, or --start per run")
+    spans.append((first, last, path))
+
+
 def _submit_all(connect, store, paths, ids, layout, model, name, tr, mode, n_particles, seed,
                 window_s, screening, options, chunk_s, overlap_s, start_unix, common, retries,
                 stats, bar, read_recording):
@@ -239,19 +255,22 @@ def _submit_all(connect, store, paths, ids, layout, model, name, tr, mode, n_par
         if bar is not None:
             bar.update(1)
 
+    spans = {}          # wearer -> [(first utc, last utc, path)] of its recordings so far
     for k, (path, wearer) in enumerate(zip(paths, ids)):
         rec = read_recording(path, layout)
+        source = part_source(path, wearer)
         entry0 = {**common, "wearer": wearer, "input": str(path), "input_sha256": sha256_file(path)}
-        store.check_settings(wearer, entry0)
+        store.check_settings(wearer, entry0, source)
+        u_all = utc_ns(rec.time, start_unix)
+        _check_disjoint(spans.setdefault(wearer, []), u_all, path, wearer)
         plan = chunks(rec.time, mode, chunk_s=chunk_s, overlap_s=overlap_s, seed=seed + k)
         if bar is not None:
             bar.total += len(plan)
             bar.refresh()
-        u_all = utc_ns(rec.time, start_unix)
         for c in plan:
             u = u_all[c.keep]
             d = day_of(u)
-            days = [(day, part_path(wearer, day, c.index)) for day in dict.fromkeys(d)]
+            days = [(day, part_path(wearer, day, c.index, source)) for day in dict.fromkeys(d)]
             entry = {**entry0, "chunk": c.index, "seed": c.seed}
             run = {key: entry[key] for key in ("method", "transition", "mode", "layout",
                                                "limbkin", "seed", "input_sha256", "chunk_s",

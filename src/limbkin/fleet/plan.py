@@ -90,24 +90,39 @@ def utc_ns(time, start_unix: float) -> np.ndarray:
 
 
 def wearer_ids(paths, wearer: str | None = None) -> list[str]:
-    """The wearer ID of each recording: the file's stem, or ``wearer`` for a single input.
+    """The wearer ID of each recording: the file's stem, or ``wearer`` for every input (one
+    wearer's recordings, e.g. a file per day: their stems then name its parts and must be
+    distinct, :func:`part_source`).
 
-    IDs name output folders (``wearer=ID``), so they must be distinct and made of letters,
-    digits, ``.``, ``_`` and ``-``.
+    IDs name output folders (``wearer=ID``), so they must be made of letters, digits, ``.``,
+    ``_`` and ``-``, and without ``wearer`` distinct.
     """
     paths = [Path(p) for p in paths]
-    if wearer is not None and len(paths) != 1:
-        raise InputError(f"--wearer names the wearer of a single recording; {len(paths)} were "
-                         "given (without it each recording's file stem is its wearer ID)")
-    ids = [wearer] if wearer is not None else [p.stem for p in paths]
+    ids = [wearer] * len(paths) if wearer is not None else [p.stem for p in paths]
     for p, w in zip(paths, ids):
         if not _WEARER.match(w):
             raise InputError(f"{p}: wearer ID {w!r} must be letters, digits, '.', '_' or '-' "
                              "(it names the output folder wearer=ID); rename the file or give --wearer")
     seen = {}
     for p, w in zip(paths, ids):
-        if w in seen:
-            raise InputError(f"{p}: wearer ID {w!r} is also that of {seen[w]}: recordings "
-                             "must have distinct file stems")
-        seen[w] = p
+        key = (w, p.stem)
+        if key in seen:
+            raise InputError(f"{p}: wearer ID {w!r} is also that of {seen[key]}: recordings "
+                             "must have distinct file stems" if wearer is None else
+                             f"{p}: its file stem {p.stem!r} is also that of {seen[key]}: one "
+                             f"wearer's recordings must have distinct file stems (they name its parts)")
+        seen[key] = p
+    for p in paths:
+        if wearer is not None and not _WEARER.match(p.stem):
+            raise InputError(f"{p}: file stem {p.stem!r} must be letters, digits, '.', '_' or '-' "
+                             f"(it names wearer {wearer}'s parts); rename the file")
     return ids
+
+
+def part_source(path, wearer: str) -> str | None:
+    """What names a recording's parts beside their chunk: None where the wearer is the
+    file's stem (one file per wearer, parts ``part-<chunk>``), else the stem (a wearer's
+    several files, parts ``part-<stem>-<chunk>``: the names do not depend on which of its
+    files a run is given)."""
+    stem = Path(path).stem
+    return None if stem == wearer else stem

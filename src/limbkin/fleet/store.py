@@ -52,9 +52,12 @@ def sha256_file(path, block: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def part_path(wearer: str, day: str, chunk: int) -> str:
-    """A part's path relative to the output folder."""
-    return f"wearer={wearer}/day={day}/part-{chunk:05d}.parquet"
+def part_path(wearer: str, day: str, chunk: int, source: str | None = None) -> str:
+    """A part's path relative to the output folder: ``part-<chunk>``, or
+    ``part-<source>-<chunk>`` for one of a wearer's several recordings
+    (:func:`limbkin.fleet.plan.part_source`)."""
+    name = f"{chunk:05d}" if source is None else f"{source}-{chunk:05d}"
+    return f"wearer={wearer}/day={day}/part-{name}.parquet"
 
 
 def day_of(utc_ns) -> np.ndarray:
@@ -102,13 +105,27 @@ class Store:
                              "with 'parts'); choose another output folder") from None
         return parts
 
-    def check_settings(self, wearer: str, run: dict) -> None:
+    def check_settings(self, wearer: str, run: dict, source: str | None = None) -> None:
         """Refuse to mix runs: every entry of ``wearer`` already in the manifest must have
-        the run fields of ``run`` (else an InputError naming the field that differs)."""
+        the run fields of ``run`` (else an InputError naming the field that differs; the
+        input's checksum only against the entries of the same input), and the entries of
+        the same input must be named as ``source`` names them (:func:`part_path`; a
+        recording first run as its wearer's only file, then as one of several, would
+        otherwise be written twice)."""
         for rel, e in self.parts.items():
             if e.get("wearer") != wearer:
                 continue
+            same = e.get("input") == run.get("input")
+            name = Path(rel).name
+            if same and (name.count("-") != 1) != (source is not None):
+                raise InputError(
+                    f"{self.manifest_path}: {run.get('input')} was written for wearer {wearer} "
+                    f"as {name}, this run names its parts "
+                    f"{'part-' + source + '-<chunk>' if source else 'part-<chunk>'}; "
+                    "write to another output folder (or remove this one)")
             for k in RUN_FIELDS:
+                if k == "input_sha256" and not same:
+                    continue
                 if k in run and k != "seed" and e.get(k) != run[k]:
                     raise InputError(
                         f"{self.manifest_path}: wearer {wearer} was run with {k} = "
