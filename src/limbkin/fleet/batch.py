@@ -151,8 +151,9 @@ def run_fleet(recordings, layout, out, *, mode: str = "offline", method: str | N
     ``overlap_s`` the chunks (:mod:`limbkin.fleet.plan`); ``start`` the ISO 8601 UTC time
     of time 0 for recordings not stamped in UNIX seconds; ``wearer`` the ID of every
     recording (default: each file's stem; one wearer's files must not overlap in time,
-    and their stems name the parts, :func:`~limbkin.fleet.plan.part_source`); ``scheduler`` / ``workers`` / ``client`` the
-    cluster (see :func:`cluster_client`; a given ``client`` is used as it is);
+    and their stems name the parts, :func:`~limbkin.fleet.plan.part_source`);
+    ``scheduler`` / ``workers`` / ``client`` the cluster (see :func:`cluster_client`; a
+    given ``client`` is used as it is);
     ``retries`` reruns of a task that raised; ``progress`` a bar on stderr.
 
     Returns a :class:`FleetReport`.  Bad input (a missing file, an unknown layout, a
@@ -209,17 +210,22 @@ def _bar():
     return tqdm(total=0, desc="batch", unit="chunk", file=sys.stderr, leave=False)
 
 
+def _span(first_ns: int, last_ns: int) -> str:
+    """UTC nanoseconds [first, last] as ISO 8601 seconds, for a message."""
+    def iso(ns):
+        return np.datetime_as_string(np.datetime64(ns, "ns"), "s") + "Z"
+    return f"{iso(first_ns)} to {iso(last_ns)}"
+
+
 def _check_disjoint(spans: list, u, path, wearer: str) -> None:
     """One wearer's recordings in a run must not overlap in time (their samples would be
     stored twice): an InputError naming both files, else this one's span joins ``spans``."""
     first, last = int(u[0]), int(u[-1])
     for a, b, other in spans:
         if first <= b and a <= last:
-            span = lambda x, y: (f"{np.datetime_as_string(np.datetime64(x, 'ns'), 's')}Z to "
-                                 f"{np.datetime_as_string(np.datetime64(y, 'ns'), 's')}Z")
-            raise InputError(f"{path}: its samples ({span(first, last)}) overlap those of {other} "
-                             f"({span(a, b)}), both for wearer {wearer}: give one wearer's "
-                             "recordings time stamps in UNIX seconds, or --start per run")
+            raise InputError(f"{path}: its samples ({_span(first, last)}) overlap those of "
+                             f"{other} ({_span(a, b)}), both for wearer {wearer}: stamp one "
+                             "wearer's recordings in UNIX seconds, or run each with its --start")
     spans.append((first, last, path))
 
 

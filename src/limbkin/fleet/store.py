@@ -109,18 +109,17 @@ class Store:
         """Refuse to mix runs: every entry of ``wearer`` already in the manifest must have
         the run fields of ``run`` (else an InputError naming the field that differs; the
         input's checksum only against the entries of the same input), and the entries of
-        the same input must be named as ``source`` names them (:func:`part_path`; a
-        recording first run as its wearer's only file, then as one of several, would
-        otherwise be written twice)."""
+        the same input must have the names ``source`` gives them (:func:`part_path`; a
+        store whose parts of a file an earlier limbkin named otherwise would get every
+        sample twice)."""
         for rel, e in self.parts.items():
             if e.get("wearer") != wearer:
                 continue
             same = e.get("input") == run.get("input")
-            name = Path(rel).name
-            if same and (name.count("-") != 1) != (source is not None):
+            if same and rel != part_path(wearer, e.get("day"), e.get("chunk", -1), source):
                 raise InputError(
                     f"{self.manifest_path}: {run.get('input')} was written for wearer {wearer} "
-                    f"as {name}, this run names its parts "
+                    f"as {Path(rel).name}, this run names its parts "
                     f"{'part-' + source + '-<chunk>' if source else 'part-<chunk>'}; "
                     "write to another output folder (or remove this one)")
             for k in RUN_FIELDS:
