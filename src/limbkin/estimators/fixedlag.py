@@ -64,6 +64,7 @@ from ..model import kinematics as kin
 from ..model.limb import LimbModel
 from ..registry import register, settings_for
 from .gaussian import kalman_update, mixture_moments
+from .kalman import BACKENDS as KALMAN_BACKENDS
 from .kalman import CEKF
 from .mapsmoother import (REGIME_ITERATIONS, REGIME_ROUNDS, distinct_minima, minima_weights,
                           refine_steps, regime_settings)
@@ -196,8 +197,9 @@ class FixedLagSolver:
             raise InputError(f"fit_passes: expected a whole number >= 0, got {s.fit_passes}")
         if int(s.split_every) < 1 or int(s.split_every) != s.split_every:
             raise InputError(f"split_every: expected a whole number >= 1, got {s.split_every}")
-        if s.bridge_backend not in ("numba", "numpy"):
-            raise InputError(f"bridge_backend: expected numba or numpy, got {s.bridge_backend!r}")
+        if s.bridge_backend not in KALMAN_BACKENDS:
+            raise InputError(f"bridge_backend: expected one of {', '.join(KALMAN_BACKENDS)}, "
+                             f"got {s.bridge_backend!r}")
         if not (np.isfinite(s.band_temperature) and s.band_temperature >= 1.0):
             raise InputError(f"band_temperature: expected a number >= 1, got {s.band_temperature}")
         self.model = model
