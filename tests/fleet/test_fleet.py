@@ -254,8 +254,9 @@ def test_a_scheduler_nobody_runs_is_an_input_error(tmp_path):
 def test_one_wearers_daily_files_go_under_that_wearer(tmp_path, client):
     """--wearer with a file per day (UNIX time): one wearer folder, each day's parts named
     by their file, every sample once; a rerun with a third day computes only its chunks;
-    files that overlap in time, and a file first run as its wearer's only one, are refused
-    by name; a wearer's files need distinct stems."""
+    files that overlap in time (in one run, or with the files an earlier run wrote for the
+    wearer), and a file first run as its wearer's only one, are refused by name; a
+    wearer's files need distinct stems."""
     files = []
     for k, day in enumerate(("2024-03-01", "2024-03-02", "2024-03-03")):
         r = simulate(I2A, 20.0, 50.0, seed=20 + k)
@@ -280,6 +281,15 @@ def test_one_wearers_daily_files_go_under_that_wearer(tmp_path, client):
     twin.write_bytes(files[0].read_bytes())
     with pytest.raises(InputError, match="overlap those of .*2024-03-01.csv"):
         run_fleet([files[0], twin], "I2A", tmp_path / "o2", **kw)
+    # ... and in a later run into the same folder, by name, nothing written
+    before = (out / "manifest.json").read_bytes()
+    with pytest.raises(InputError, match="again.csv: its samples .*overlap those of .*2024-03-01.csv"
+                                         ".*written to .* by an earlier run"):
+        run_fleet([twin], "I2A", out, **kw)
+    assert (out / "manifest.json").read_bytes() == before
+    # a rerun naming the same files by another path resumes: nothing computed again
+    again = run_fleet([Path(os.path.relpath(f)) for f in files], "I2A", out, **kw)
+    assert (again.computed, again.skipped) == (0, 3)
     # a store whose parts of a file were named part-<chunk> under --wearer (as limbkin named
     # them before a wearer could have several files): refused, not written twice
     old = tmp_path / "o3"

@@ -217,15 +217,18 @@ def _span(first_ns: int, last_ns: int) -> str:
     return f"{iso(first_ns)} to {iso(last_ns)}"
 
 
-def _check_disjoint(spans: list, u, path, wearer: str) -> None:
-    """One wearer's recordings in a run must not overlap in time (their samples would be
-    stored twice): an InputError naming both files, else this one's span joins ``spans``."""
+def _check_disjoint(spans: list, u, path, wearer: str, store=None, sha256=None) -> None:
+    """One wearer's recordings must not overlap in time (their samples would be stored
+    twice), neither in this run (``spans``) nor with the inputs an earlier run wrote into
+    ``store``: an InputError naming both files, else this one's span joins ``spans``."""
     first, last = int(u[0]), int(u[-1])
-    for a, b, other in spans:
+    earlier = [] if store is None else store.input_spans(wearer, path, sha256)
+    for a, b, other in spans + earlier:
         if first <= b and a <= last:
+            where = "" if (a, b, other) in spans else f", written to {store.root} by an earlier run"
             raise InputError(f"{path}: its samples ({_span(first, last)}) overlap those of "
-                             f"{other} ({_span(a, b)}), both for wearer {wearer}: stamp one "
-                             "wearer's recordings in UNIX seconds, or run each with its --start")
+                             f"{other} ({_span(a, b)}){where}, both for wearer {wearer}: stamp "
+                             "one wearer's recordings in UNIX seconds, or run each with its --start")
     spans.append((first, last, path))
 
 
@@ -268,7 +271,9 @@ def _submit_all(connect, store, paths, ids, layout, model, name, tr, mode, n_par
         entry0 = {**common, "wearer": wearer, "input": str(path), "input_sha256": sha256_file(path)}
         store.check_settings(wearer, entry0, source)
         u_all = utc_ns(rec.time, start_unix)
-        _check_disjoint(spans.setdefault(wearer, []), u_all, path, wearer)
+        _check_disjoint(spans.setdefault(wearer, []), u_all, path, wearer, store,
+                        entry0["input_sha256"])
+        entry0["input_span"] = [int(u_all[0]), int(u_all[-1])]
         plan = chunks(rec.time, mode, chunk_s=chunk_s, overlap_s=overlap_s, seed=seed + k)
         if bar is not None:
             bar.total += len(plan)

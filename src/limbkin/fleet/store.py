@@ -15,6 +15,9 @@ system), and only then entered in the manifest, itself rewritten to a temporary 
 renamed.  A part counts as complete only when the manifest has its entry for the same run
 settings and the file on disk has the rows and the SHA-256 the entry records: a crash at
 any point leaves at worst a part that is redone, never a half-written one taken as done.
+Each entry also records ``input_span``, the UTC nanoseconds of its input's first and last
+sample, so that a later run refuses another file of the wearer that overlaps it in time
+(its samples would be stored twice).
 """
 from __future__ import annotations
 
@@ -130,6 +133,22 @@ class Store:
                         f"{self.manifest_path}: wearer {wearer} was run with {k} = "
                         f"{json.dumps(e.get(k))}, this run has {json.dumps(run[k])}; "
                         "write to another output folder (or remove this one)")
+
+    def input_spans(self, wearer: str, path, sha256: str) -> list:
+        """[(first, last, input)]: the UTC nanoseconds of the first and last sample of each
+        input already written for ``wearer`` (its entries' ``input_span``) but the file at
+        ``path`` with checksum ``sha256`` itself (the same path, or the same bytes under the
+        same stem: a rerun that resumes).  Entries written before limbkin recorded the spans
+        have none and are not listed."""
+        seen = {}
+        for e in self.parts.values():
+            span, inp = e.get("input_span"), str(e.get("input"))
+            if e.get("wearer") != wearer or span is None or inp == str(path):
+                continue
+            if e.get("input_sha256") == sha256 and Path(inp).stem == Path(path).stem:
+                continue
+            seen.setdefault(inp, (int(span[0]), int(span[1])))
+        return [(a, b, inp) for inp, (a, b) in seen.items()]
 
     def complete(self, rel: str, run: dict, rows: int) -> bool:
         """True if part ``rel`` is on disk, entered for these run settings, with ``rows``
