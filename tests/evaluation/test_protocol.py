@@ -145,3 +145,24 @@ def test_a_spec_scores_a_method_variant_with_its_settings():
     np.testing.assert_array_equal(res.sd, same.sd)
     _, default = run_case(case, "lag-smoother+human-adl", SHIPPED["human-adl"])
     assert np.max(np.abs(default.mean - res.mean)) > 1e-6
+
+
+def test_a_spec_sets_the_particle_count_of_a_method_with_particles():
+    """``@n_particles=N`` is the particle count of a method that has particles (the same
+    case run with it directly gives the same answers, unlike the registered default) and is
+    refused by name for a method without."""
+    from limbkin import Recording, estimate
+    from limbkin.evaluation.protocol import spec_options
+
+    assert spec_options("map-smoother+human-adl@n_particles=256") == (
+        "map-smoother+human-adl", {"n_particles": 256})
+    with pytest.raises(InputError, match="n_particles"):
+        spec_options("lag-smoother+human-adl@n_particles=256")
+    case = Case("strokes", "table3", "D2A", 0, duration=4.0)
+    cd, res = run_case(case, "c-erpf@n_particles=50", SHIPPED["human-adl"])
+    same = estimate(Recording(cd.time, cd.Z, cd.model), "online", method="c-erpf",
+                    transition="layout", seed=case.seed, n_particles=50)
+    np.testing.assert_array_equal(res.mean, same.mean)
+    assert set(res.n_particles if np.ndim(res.n_particles) else [res.n_particles]) == {50}
+    _, default = run_case(case, "c-erpf", SHIPPED["human-adl"])
+    assert np.max(np.abs(default.mean - res.mean)) > 1e-6

@@ -184,8 +184,10 @@ def check_held_out(parts: FittedParts, case: Case) -> None:
 def spec_options(spec: str) -> tuple[str, dict]:
     """A spec ``METHOD[+TRANSITION][@KEY=VALUE...]`` split into ``METHOD[+TRANSITION]`` and
     its method settings (each VALUE a Python literal: ``@fit_window_s=10@split_every=5``),
-    checked against the method's declared settings.  Why: a variant of a method is scored
-    under the same folds as the method, its sd factors fitted per fold like the method's."""
+    checked against the method's declared settings; ``n_particles`` too for a method with
+    particles (``@n_particles=256``: its particle count instead of the registered default).
+    Why: a variant of a method is scored under the same folds as the method, its sd factors
+    fitted per fold like the method's."""
     base, *pairs = spec.split("@")
     name = base.partition("+")[0]
     opts = {}
@@ -193,7 +195,8 @@ def spec_options(spec: str) -> tuple[str, dict]:
         key, eq, text = pair.partition("=")
         if not eq or not key:
             raise InputError(f"protocol: method setting {pair!r} in {spec!r}: expected KEY=VALUE")
-        if name in METHODS and key not in METHODS[name].options:
+        particles = key == "n_particles" and name in METHODS and METHODS[name].default_particles
+        if name in METHODS and key not in METHODS[name].options and not particles:
             raise InputError(f"protocol: {name} has no setting {key!r} (in {spec!r})")
         try:
             opts[key] = ast.literal_eval(text)
