@@ -7,13 +7,12 @@ random postures, each followed by a still hold of exponential length, mean 12 s,
 120 s, so that the arm is still most of the time), seeded per day, sensed by the layout's
 model with its white noise.  The nights are not worn: no samples.
 
-Why one recording for the week, not one per day: ``limbkin batch`` takes one recording per
-wearer (a wearer is a file's stem, or ``--wearer`` for a single file, and a folder already
-holding a wearer refuses a run of that wearer from another input file).  So the week is
-written, day by day, into one recording CSV whose clock runs from the first day's 07:00
-(``--start``), the time stamps jumping over each night (a 10 h step, which the screening
-takes as a gap and restarts the estimate at).  The batch writes it into ``day=`` partitions
-by the UTC day, which is what the summaries and the report read.
+A file per day, as a wearable's gateway writes them: each day is one recording CSV,
+``<YYYY-MM-DD>.csv``, stamped in UNIX seconds from that day's 07:00 UTC, and the week's
+files go to one ``limbkin batch ... --wearer W`` together (docs/fleet.md: the parts are
+named by their file, the files must not overlap in time).  The batch writes them into
+``day=`` partitions by the UTC day, which is what the summaries and the report read; the
+nights fall between files, so every day begins its own chunks, estimated from the prior.
 
 Why ``c-ekf``: the recommended methods compute 0.1-0.4 s per second of data
 (:data:`RECOMMENDED_S_PER_S`), so a wearer-week with them is days of CPU on a 2-core
@@ -24,8 +23,8 @@ Stages, each through the real CLI in a child process (``python -m limbkin``), ti
 clock, with the CPU time and the peak resident memory of the child and all its descendants
 (the batch's Dask workers) sampled by ``psutil``:
 
-1. simulate the week and write the recording CSV (in this process);
-2. ``limbkin batch WEEK.csv --mode online --method c-ekf --workers N --wearer W --start ...``;
+1. simulate the week and write the day files (in this process);
+2. ``limbkin batch DAY1.csv ... DAYn.csv --mode online --method c-ekf --workers N --wearer W``;
 3. ``limbkin summarize OUT -o summary.parquet``;
 4. ``limbkin report OUT -o report.html``.
 
@@ -46,7 +45,6 @@ import argparse
 import datetime as dt
 import os
 import shlex
-import shutil
 import signal
 import sys
 import tempfile
@@ -69,11 +67,10 @@ WEARER = "w01"
 #: the first worn hour of every day (UTC) and the latest a day's wear may end
 WAKE_HOUR = 7
 LAST_HOUR = 24
-#: the recommended methods' seconds of computing per second of data on one core
-#: (``python benchmarks/bench.py --recommended --quick``, as given in issue 25; not
-#: remeasured by this driver)
-RECOMMENDED_S_PER_S = {"map-smoother (offline)": 0.107, "lag-smoother (lagged)": 0.166,
-                       "refit-pool (online)": 0.369}
+#: the recommended methods' seconds of computing per second of data on one core, from
+#: benchmarks/last_run.txt (``bash benchmarks/run.sh``; not remeasured by this driver)
+RECOMMENDED_S_PER_S = {"map-smoother (offline)": 0.1441, "lag-smoother (lagged)": 0.0733,
+                       "refit-pool (online)": 0.2239}
 #: the summary columns shown per day: (column, heading, decimals)
 SHOWN = (("active_min", "active min", 1), ("gmac_min", "GMAC min", 1),
          ("n_movements", "movements", 0), ("move_min", "moving min", 1),
@@ -109,10 +106,10 @@ class Stage:
 
 @dataclass
 class Week:
-    """What the simulation wrote: the recording, the days (ISO dates), the rows of each
+    """What the simulation wrote: the day files, the days (ISO dates), the rows of each
     day, every time stamp, and the metrics of each day's true motion."""
 
-    csv: Path
+    files: list
     days: list
     rows: dict
     time: np.ndarray
@@ -125,12 +122,12 @@ def day_names(first: dt.date, n: int) -> list[str]:
 
 
 def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: int) -> Week:
-    """Simulate the wearer-week (module doc) and write it as one recording CSV.
+    """Simulate the wearer-week (module doc) and write a recording CSV per day.
 
-    Day k's samples are ``daily_life(model, seed + k)``'s first ``hours`` hours, stamped
-    ``k * 86400 + i / RATE`` s after the first day's wake-up; each day is written with
-    :func:`limbkin.io.write_recording` and appended to the week's file, so only one day is
-    held in memory.  Also returns each day's metrics on the true motion
+    Day k's samples are ``daily_life(model, seed + k)``'s first ``hours`` hours, stamped in
+    UNIX seconds, ``k * 86400 + i / RATE`` s after the first day's wake-up; each day is
+    written with :func:`limbkin.io.write_recording` to ``folder/days/<day>.csv``, so only
+    one day is held in memory.  Also returns each day's metrics on the true motion
     (:func:`limbkin.summary.daily.summarize_day` without draws).
     """
     from limbkin.fleet import parse_start, utc_ns
@@ -145,36 +142,30 @@ def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: i
     n = int(round(hours * 3600 * RATE))
     chunk_s = 60.0
     per_chunk = int(round(chunk_s * RATE))
-    csv = folder / f"{WEARER}.csv"
+    (folder / "days").mkdir()
     names = day_names(first, days)
-    rows, times, truth_rows = {}, [], {}
+    files, rows, times, truth_rows = [], {}, [], {}
     settings = SummarySettings(draws=0)
-    with open(csv, "wb") as week:
-        for k, day in enumerate(names):
-            gen = daily_life(model, seed=seed + k, rate=RATE, chunk_s=chunk_s)
-            parts = [next(gen) for _ in range(-(-n // per_chunk))]
-            t = np.concatenate([p[0] for p in parts])[:n] + k * 86400.0
-            Z = np.concatenate([p[1] for p in parts])[:n]
-            X = np.concatenate([p[2] for p in parts])[:n]
-            tmp = folder / f".day-{k}.csv"
-            write_recording(tmp, t, Z, model.channels)
-            with open(tmp, "rb") as fh:
-                if k:
-                    fh.readline()          # the header only once
-                shutil.copyfileobj(fh, week, 1 << 24)
-            tmp.unlink()
-            rows[day] = n
-            times.append(t)
-            zeros = np.zeros(n)
-            cols = {"time": t, "utc": utc_ns(t, start), "phi1": X[:, 0], "omega1": X[:, 1],
-                    "phi2": X[:, 3], "omega2": X[:, 4], "phi1_sd": zeros, "omega1_sd": zeros,
-                    "phi2_sd": zeros, "omega2_sd": zeros, "flags": np.zeros(n, np.int64)}
-            truth_rows[day], _ = summarize_day(cols, settings, np.random.default_rng(0))
-    return Week(csv, names, rows, np.concatenate(times), truth_rows)
+    for k, day in enumerate(names):
+        gen = daily_life(model, seed=seed + k, rate=RATE, chunk_s=chunk_s)
+        parts = [next(gen) for _ in range(-(-n // per_chunk))]
+        t = np.concatenate([p[0] for p in parts])[:n] + k * 86400.0 + start
+        Z = np.concatenate([p[1] for p in parts])[:n]
+        X = np.concatenate([p[2] for p in parts])[:n]
+        files.append(folder / "days" / f"{day}.csv")
+        write_recording(files[-1], t, Z, model.channels)
+        rows[day] = n
+        times.append(t)
+        zeros = np.zeros(n)
+        cols = {"time": t, "utc": utc_ns(t, 0.0), "phi1": X[:, 0], "omega1": X[:, 1],
+                "phi2": X[:, 3], "omega2": X[:, 4], "phi1_sd": zeros, "omega1_sd": zeros,
+                "phi2_sd": zeros, "omega2_sd": zeros, "flags": np.zeros(n, np.int64)}
+        truth_rows[day], _ = summarize_day(cols, settings, np.random.default_rng(0))
+    return Week(files, names, rows, np.concatenate(times), truth_rows)
 
 
 def start_iso(first: dt.date) -> str:
-    """``--start`` of the batch: the first day's wake-up, UTC."""
+    """The first day's wake-up, UTC (ISO 8601)."""
     return f"{first.isoformat()}T{WAKE_HOUR:02d}:00:00Z"
 
 
@@ -306,6 +297,11 @@ def check_counts(week: Week, found: dict, table) -> list[str]:
     return lines
 
 
+def csv_bytes(week: Week) -> int:
+    """Bytes of the week's day files."""
+    return sum(f.stat().st_size for f in week.files)
+
+
 def parquet_bytes(out: Path) -> int:
     """Bytes of the batch output's Parquet parts."""
     return sum(f.stat().st_size for f in out.rglob("part-*.parquet"))
@@ -357,12 +353,13 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
     week = simulate_week(workdir, days, hours, first, seed)
     cpu = time.process_time() - c0
     stages.append(Stage("simulate", time.perf_counter() - t0, cpu, None,
-                        [f"wrote {week.csv.name} ({sum(week.rows.values()):,} samples, "
-                         f"{week.csv.stat().st_size / 1e6:.1f} MB)"],
+                        [f"wrote {len(week.files)} day files {week.files[0].name} .. "
+                         f"{week.files[-1].name} ({sum(week.rows.values()):,} samples, "
+                         f"{csv_bytes(week) / 1e6:.1f} MB)"],
                         others_cpu_s=max(0.0, busy_cpu_s() - busy0 - cpu)))
     out, summary, report = workdir / "out", workdir / "summary.parquet", workdir / "report.html"
-    batch_args = ["batch", week.csv, "--layout", LAYOUT, "--mode", MODE, "--method", METHOD,
-                  "--workers", workers, "--wearer", WEARER, "--start", start_iso(first),
+    batch_args = ["batch", *week.files, "--layout", LAYOUT, "--mode", MODE, "--method", METHOD,
+                  "--workers", workers, "--wearer", WEARER,
                   "--chunk-hours", repr(chunk_hours), "-o", out]
     stages.append(run_stage("batch", batch_args, log))
     stages.append(run_stage("summarize", ["summarize", out, "-o", summary], log))
@@ -372,7 +369,7 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
     n = sum(week.rows.values())
     pq_bytes = parquet_bytes(out)
     return {"week": week, "stages": stages, "table": table, "checks": checks, "samples": n,
-            "data_s": n / RATE, "parquet_bytes": pq_bytes, "csv_bytes": week.csv.stat().st_size,
+            "data_s": n / RATE, "parquet_bytes": pq_bytes, "csv_bytes": csv_bytes(week),
             "manifest_bytes": (out / "manifest.json").stat().st_size,
             "summary_bytes": summary.stat().st_size, "report_bytes": report.stat().st_size,
             "parts": len(list(out.rglob("part-*.parquet"))), "days": days, "hours": hours,
@@ -394,7 +391,7 @@ def figure_lines(r: dict) -> list[str]:
     lines.append(f"batch: {b.wall_s / r['data_s']:.5f} s wall per s of data on {r['workers']} "
                  f"workers, {b.cpu_s / r['data_s']:.5f} s CPU per s of data (all processes), "
                  f"{r['parts']} parts")
-    lines.append(f"sizes: recording CSV {r['csv_bytes'] / 1e6:,.1f} MB "
+    lines.append(f"sizes: day files {r['csv_bytes'] / 1e6:,.1f} MB "
                  f"({r['csv_bytes'] / r['samples']:.1f} B/sample); Parquet parts "
                  f"{r['parquet_bytes'] / 1e6:,.1f} MB ({r['parquet_bytes'] / r['samples']:.1f} "
                  f"B/sample); manifest {r['manifest_bytes'] / 1e3:.1f} kB; summary "
@@ -440,15 +437,13 @@ def markdown(r: dict, header: str) -> str:
         "holds of 0.3–1.5 s and has no long rests, and interleaving them with rests would "
         "be new motion invented here. " + human_note(r),
         "",
-        "**One recording for the week.** `limbkin batch --wearer` also takes a wearer's "
-        "daily files (UNIX-stamped, parts named by file; docs/fleet.md); this page measures "
-        "the one-file form, which was the only one when it was first written. The "
-        "driver writes the week day by day into one CSV whose clock starts at the "
-        f"first day's {WAKE_HOUR:02d}:00 (`--start`), the time stamps jumping over each "
-        f"night. {night_note(r)}",
+        "**A file per day.** Each day is one recording CSV stamped in UNIX seconds from "
+        f"its {WAKE_HOUR:02d}:00 UTC, and the week's files go to one `limbkin batch "
+        "--wearer` (docs/fleet.md: the parts are named by their file, and files of a "
+        f"wearer that overlap in time are refused). {night_note(r)}",
         "",
         "**Why `c-ekf`.** The recommended methods compute, per second of data on one core "
-        "(`python benchmarks/bench.py --recommended --quick`, figures of issue 25, not "
+        "(benchmarks/last_run.txt, `bash benchmarks/run.sh` on this shared machine; not "
         "remeasured here), and would take on this week:",
         "",
         "| method | s per s of data | CPU for this week | wall on "
@@ -470,7 +465,7 @@ def markdown(r: dict, header: str) -> str:
         f"{r['workers']} workers ({b.cpu_s / week_s:.5f} s of CPU per second of data, all "
         f"processes: reading the CSV, planning, the workers, writing {r['parts']} parts); "
         f"a week of data in {b.wall_s / 60:.1f} min.",
-        f"* sizes: the recording CSV {r['csv_bytes'] / 1e6:,.1f} MB "
+        f"* sizes: the {r['days']} day files {r['csv_bytes'] / 1e6:,.1f} MB "
         f"({r['csv_bytes'] / r['samples']:.1f} B/sample); the Parquet parts "
         f"{r['parquet_bytes'] / 1e6:,.1f} MB (**{r['parquet_bytes'] / r['samples']:.1f} bytes "
         f"per sample**, 20 columns, mostly float64); the manifest "
@@ -480,10 +475,11 @@ def markdown(r: dict, header: str) -> str:
         "all its descendants (the batch's Dask workers and their helpers, "
         f"{st['batch'].processes} processes in all): CPU summed over them, memory the peak "
         "of their resident sets summed; the CLI process's own peak beside it (for the "
-        f"batch, the client that reads the whole recording: "
-        f"{st['batch'].root_peak_mib:,.0f} MiB, {st['batch'].root_peak_mib * 2**20 / r['samples']:,.0f} B "
-        "per sample of it, the interpreter's own included; `limbkin.io.read_recording` holds "
-        "every cell as text while it parses). `simulate` ran in the driver's own process (its CPU; no memory "
+        f"batch, the client that reads one day file at a time and holds it while its chunks "
+        f"are computed: {st['batch'].root_peak_mib:,.0f} MiB, "
+        f"{st['batch'].root_peak_mib * 2**20 / (r['samples'] / r['days']):,.0f} B per sample "
+        "of a day, the interpreter's own included). `simulate` ran in the driver's own "
+        "process (its CPU; no memory "
         f"figure). The machine ({os.cpu_count()} cores) was not reserved: the last column is "
         "the CPU the machine's other processes used during the stage (psutil's busy time "
         "less the stage's own), the share of the cores the stage did not have.",
@@ -519,15 +515,12 @@ def markdown(r: dict, header: str) -> str:
 
 
 def night_note(r: dict) -> str:
-    """What the batch did at the nights, from the chunk length and the restart flags."""
+    """What the batch did at the nights (between the day files), with the restart flags."""
     restarts = int(r["table"]["n_flagged_restart"].sum())
-    chunk_s = r["chunk_hours"] * 3600
-    aligned = abs(86400 / chunk_s - round(86400 / chunk_s)) < 1e-9
-    how = ("A day is a whole number of chunks, so every morning begins a chunk, estimated "
-           "from the prior with no samples before it inside its warm-up" if aligned else
-           "A chunk whose run spans a night restarts the estimate from the prior at its "
-           "morning (the step is far beyond `--max-gap`)")
-    return f"{how}; the week's parts carry {restarts} `restart` flag{'s' if restarts != 1 else ''}."
+    per_day = -(-r["hours"] // r["chunk_hours"])
+    return (f"The nights fall between the files: each day file is cut into its own "
+            f"{per_day:.0f} chunk{'s' if per_day != 1 else ''}, the first estimated from the "
+            f"prior; the week's parts carry {restarts} `restart` flag{'s' if restarts != 1 else ''}.")
 
 
 def human_note(r: dict) -> str:

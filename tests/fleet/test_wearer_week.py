@@ -27,8 +27,10 @@ def quick(tmp_path_factory):
 
 def test_quick_week_goes_through_batch_summarize_and_report(quick):
     work, page = quick
-    # the input: 7 days of 2 minutes, read back from the recording CSV the batch was given
-    rec = pd.read_csv(work / f"{ww.WEARER}.csv")
+    # the input: 7 day files of 2 minutes, read back from the CSVs the batch was given
+    files = sorted((work / "days").glob("*.csv"))
+    assert [f.stem for f in files] == DAYS
+    rec = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
     assert len(rec) == 7 * PER_DAY
     # every input sample exactly once in the batch output, on its UTC day (the public reader)
     out = read_parts(work / "out")
@@ -60,7 +62,7 @@ def test_quick_week_goes_through_batch_summarize_and_report(quick):
 
 def test_the_count_check_fails_on_a_missing_part(quick, tmp_path):
     work, _ = quick
-    week = ww.Week(work / f"{ww.WEARER}.csv", DAYS, {d: PER_DAY for d in DAYS},
+    week = ww.Week(sorted((work / "days").glob("*.csv")), DAYS, {d: PER_DAY for d in DAYS},
                    np.sort(read_parts(work / "out")["time"].to_numpy()), {})
     table = pd.read_parquet(work / "summary.parquet")
     found = ww.count_output(work / "out")
