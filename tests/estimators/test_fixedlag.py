@@ -344,6 +344,30 @@ def test_split_every_and_bridge_backend_are_checked():
             FixedLagSmoother(m, split_every=bad)
     with pytest.raises(InputError, match="bridge_backend"):
         FixedLagSmoother(m, bridge_backend="cuda")
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(InputError, match="fit_tol"):
+            FixedLagSmoother(m, fit_tol=bad)
+
+
+def test_fit_tol_runs_fewer_passes_for_nearly_the_same_answers(monkeypatch):
+    """fit_tol = 0.01: the solves' fits stop once a step lowers J by less than 0.01, so the
+    same recording takes fewer RTS passes, and the answers stay within a small fraction of
+    their own standard deviations of the full fits' (each fit's weight moves by a factor
+    within exp(0.01), its minimum by less than the curvature allows)."""
+    model = with_regimes(LimbModel.preset("I2A"), HUMAN)
+    rec = simulate(LimbModel.preset("I2A"), 12.0, 50.0, seed=5, motion="reaching")
+    calls = count_rts_passes(monkeypatch)
+
+    def run(**kw):
+        before = calls[0]
+        res = FixedLagSmoother(model, lag_s=1.0, every_s=1.0, fit_window_s=5.0, **kw).smooth(
+            rec.time, rec.Z)
+        return res, calls[0] - before
+
+    full, n_full = run()
+    tol, n_tol = run(fit_tol=0.01)
+    assert n_tol < 0.9 * n_full, (n_tol, n_full)
+    assert np.max(np.abs(tol.mean - full.mean)[:, [0, 3]] / full.sd[:, [0, 3]]) < 0.5
 
 
 def test_a_checkpoint_from_before_split_every_restores_and_goes_on_as_before():

@@ -116,6 +116,37 @@ def test_ieks_lowers_the_map_cost_of_its_start_on_i2a():
     assert abs(J - map_cost(model, rec.time, rec.Z, X, rec.truth[0], model.Q)) < 1e-6 * J
 
 
+def test_ieks_tol_stops_once_a_step_lowers_the_cost_by_less():
+    """With ``tol`` the fit follows the same Levenberg-Marquardt path and stops after the
+    first accepted step that lowers J by less than tol: fewer RTS passes, the same J as the
+    full fit stopped at that step (so never below the full fit's), and tol = 0 is the full
+    fit exactly."""
+    from limbkin.estimators.smoothing import ieks_steps
+
+    model = LimbModel.preset("I2A")
+    rec = simulate(model, 6.0, 50.0, seed=4, motion="reaching")
+    init = estimate("c-ekf", model, rec.time, rec.Z, x0=rec.truth[0])
+    args = (model, rec.time, rec.Z, init.mean, rec.truth[0], model.Q)
+
+    def passes_and_result(**kw):
+        steps, n = ieks_steps(*args, iterations=30, **kw), 0
+        while True:
+            try:
+                next(steps)
+                n += 1
+            except StopIteration as done:
+                return n, done.value
+    n_full, (X_full, _, J_full) = passes_and_result()
+    n0, (X0, _, J0) = passes_and_result(tol=0.0)
+    assert n0 == n_full == 31 and J0 == J_full and np.array_equal(X0, X_full)
+    n_tol, (_, _, J_tol) = passes_and_result(tol=0.01)
+    assert n_tol < n_full
+    assert J_full <= J_tol
+    # the full fit's J after the same number of iterations is J_tol exactly
+    _, _, J_same = ieks(*args, iterations=n_tol - 1, covariance=False)
+    assert J_same == J_tol
+
+
 # ---- Q by maximum likelihood ------------------------------------------------------------
 def test_fit_q_recovers_the_variances_of_a_simulated_transition():
     """Trajectories drawn from x_t = F x_{t-1} + N(0, Q): the ML estimate's relative error

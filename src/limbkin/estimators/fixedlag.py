@@ -91,7 +91,9 @@ class SolveSettings:
     afresh at every ``split_every``-th solve, the solves between continue the last solve's
     other minima instead (module doc, step 3; 1: a fresh search at every solve), and
     ``bridge_backend``: the bridging C-EKF's steps, ``numba`` (compiled) or ``numpy`` (the
-    reference; the two differ at round-off, which the fits carry on)."""
+    reference; the two differ at round-off, which the fits carry on), and ``fit_tol``: a
+    fit stops before its iterations once a step lowers its cost by less than ``fit_tol``
+    (:func:`~limbkin.estimators.smoothing.ieks`; 0: every fit runs all its iterations)."""
 
     every_s: float = 1.0
     fit_window_s: float = 30.0
@@ -106,6 +108,7 @@ class SolveSettings:
     fit_passes: int = 0
     split_every: int = 1
     bridge_backend: str = "numpy"
+    fit_tol: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -200,6 +203,8 @@ class FixedLagSolver:
         if s.bridge_backend not in KALMAN_BACKENDS:
             raise InputError(f"bridge_backend: expected one of {', '.join(KALMAN_BACKENDS)}, "
                              f"got {s.bridge_backend!r}")
+        if not (np.isfinite(s.fit_tol) and s.fit_tol >= 0):
+            raise InputError(f"fit_tol: expected a number >= 0, got {s.fit_tol}")
         if not (np.isfinite(s.band_temperature) and s.band_temperature >= 1.0):
             raise InputError(f"band_temperature: expected a number >= 1, got {s.band_temperature}")
         self.model = model
@@ -216,6 +221,7 @@ class FixedLagSolver:
         self.regime_rounds, self.regime_iterations = regime_settings(model, s.regime_rounds,
                                                                      s.regime_iterations)   # step 5
         self.bridge_backend = s.bridge_backend
+        self.fit_tol = float(s.fit_tol)
         self._ekf = CEKF(self.single, x0=self.x0, backend=self.bridge_backend)
         # the posture prior as a second update of the bridging C-EKF: (H, mu, sd^2) or None
         self._bridge_posture = (model.posture.update_rows()
@@ -355,6 +361,7 @@ class FixedLagSolver:
         state.setdefault("bridge_backend", state["_ekf"].backend)
         state.setdefault("_others", None)
         state.setdefault("_solves", 0)
+        state.setdefault("fit_tol", 0.0)
         if state["_pending"] is not None and len(state["_pending"][0]) == 7:
             state["_pending"][0] = (*state["_pending"][0], None)
         self.__dict__.update(state)
@@ -394,7 +401,7 @@ class FixedLagSolver:
         cov = self.regime_rounds == 0     # else the refinement refits every minimum
         sols = [(yield from ieks_steps(md, tt, ZZ, warm, m0, P0,
                                        self.warm_iterations if last is not None else self.iterations,
-                                       F=F, covariance=cov))]
+                                       F=F, covariance=cov, tol=self.fit_tol))]
         if (last is not None and self.hold_start
                 and not sols[0][2] / len(tt) <= HOLD_FALLBACK * last[3]):
             # the bridge went astray: the previous solution with its last state held still
@@ -405,7 +412,7 @@ class FixedLagSolver:
             hold[n_old:] = warm[n_old - 1]
             hold[n_old:, list(kin.RATE_INDICES)] = 0.0
             sols.append((yield from ieks_steps(md, tt, ZZ, hold, m0, P0, self.warm_iterations, F=F,
-                                               covariance=cov)))
+                                               covariance=cov, tol=self.fit_tol)))
         n_holds = len(sols) - 1
         # neutral splits of the best warm *fit*: its new second already follows the data;
         # or the last solve's other minima, each continued over the new samples
@@ -417,12 +424,13 @@ class FixedLagSolver:
                 self.warm_iterations
         for X0 in starts:
             sols.append((yield from ieks_steps(md, tt, ZZ, X0, m0, P0, iterations, F=F,
-                                               covariance=cov)))
+                                               covariance=cov, tol=self.fit_tol)))
         J, means, covs = distinct_minima(sols, self.merge_tol)
         j_mixture = J[0] / len(tt)       # the hold fallback compares costs under one Q
         J, means, covs = yield from refine_steps(md, self.model.regimes, tt, ZZ, (J, means, covs),
                                                  m0, P0, F, self.regime_rounds,
-                                                 self.regime_iterations, self.merge_tol)
+                                                 self.regime_iterations, self.merge_tol,
+                                                 self.fit_tol)
         w, band_w = minima_weights(J), minima_weights(J, self.band_temperature)
         # (after the last pass: running a restored solve's passes again repeats nothing else)
         self.n_hold_fallbacks += n_holds

@@ -119,9 +119,10 @@ def refine_under_regimes(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
 
 def refine_steps(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
                  rounds: int = REGIME_ROUNDS, iterations: int = REGIME_ITERATIONS,
-                 merge_tol: float = 0.02):
+                 merge_tol: float = 0.02, tol: float = 0.0):
     """:func:`refine_under_regimes` as a generator of RTS passes
-    (:func:`~limbkin.estimators.smoothing.ieks_steps`); returns its (J, means, covs).  The
+    (:func:`~limbkin.estimators.smoothing.ieks_steps`, each refit stopped early by ``tol``
+    as :func:`~limbkin.estimators.smoothing.ieks` says); returns its (J, means, covs).  The
     Laplace covariances are computed for the distinct minima only (a refit that merges
     with a better one needs none)."""
     for _ in range(int(rounds)):
@@ -129,7 +130,7 @@ def refine_steps(model: LimbModel, regimes, time, Z, minima, m0, P0, F,
         fits = []
         for X in minima[1]:
             fits.append((yield from ieks_steps(model, time, Z, X, m0, P0, iterations, q=q, F=F,
-                                               covariance=False)))
+                                               covariance=False, tol=tol)))
         J, means, _ = distinct_minima(fits, merge_tol)
         covs = []
         for X in means:

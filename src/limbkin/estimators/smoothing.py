@@ -343,7 +343,7 @@ def smoother_prior(model: LimbModel, x0, first_mean, first_cov):
 
 
 def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
-         damping: float = 1.0, q=None, F=None, covariance: bool = True):
+         damping: float = 1.0, q=None, F=None, covariance: bool = True, tol: float = 0.0):
     """Levenberg-Marquardt IEKS from ``X_init``: returns (X, P (T, 6, 6), J).
 
     ``q``: per-step transition variances (T, 6) (row t: step t-1 -> t), else the model's.
@@ -351,16 +351,20 @@ def ieks(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
     (callers fitting several starts or paths on one recording compute them once).
     ``covariance=False``: P is None and its pass is not run (a caller that keeps only some
     of its fits computes theirs later, :func:`laplace_steps`).
+    ``tol`` > 0: stop before ``iterations`` once an accepted step lowers J by less than
+    ``tol``.  Why a decrease of J: a fit's weight among the minima is exp(-J), so steps that
+    move J by less than ``tol`` move that weight by a factor within exp(tol); Gauss-Newton
+    converges fast near a minimum, so the steps after such a one change J less still.
     """
     return drain(ieks_steps(model, time, Z, X_init, m0, P0, iterations, damping, q, F,
-                            covariance))
+                            covariance, tol))
 
 
 def ieks_steps(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
-               damping: float = 1.0, q=None, F=None, covariance: bool = True):
-    """:func:`ieks` as a generator that yields after each RTS pass (``iterations``, and one
-    more for the covariance) and returns its (X, P, J): a caller can spread one fit over
-    several calls (:func:`drain` runs it at once)."""
+               damping: float = 1.0, q=None, F=None, covariance: bool = True, tol: float = 0.0):
+    """:func:`ieks` as a generator that yields after each RTS pass (``iterations`` at most,
+    and one more for the covariance) and returns its (X, P, J): a caller can spread one fit
+    over several calls (:func:`drain` runs it at once)."""
     X = np.array(X_init, float)
     F = model.F_steps(time) if F is None else F
     lin = linearised(model, X)            # h and H along X: the cost's and the next pass's
@@ -372,7 +376,10 @@ def ieks_steps(model: LimbModel, time, Z, X_init, m0, P0, iterations: int = 8,
         lin_n = linearised(model, Xn)
         Jn = map_cost(model, time, Z, Xn, m0, P0, q, F, lin_n[0])
         if Jn < J:
+            converged = J - Jn < tol
             X, J, lam, lin = Xn, Jn, lam / 3.0, lin_n
+            if converged:
+                break
         else:
             lam *= 5.0
     P = (yield from laplace_steps(model, time, Z, X, m0, P0, q, F, lin)) if covariance else None
