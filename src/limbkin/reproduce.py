@@ -4,7 +4,8 @@
 Rows ``METHOD+human`` (beyond the paper) run on the human-motion transition, rows
 ``METHOD+human-reverting`` on its velocity-reverting form (docs/methods.md,
 "`human-reverting`: the same with velocity reversion").  Particle counts: ``particles``
-for every particle method, else each method's default (3000; 1024 for the RBPF methods).
+for every particle method, else each method's default (3000; 1024 for the RBPF methods,
+128 for map-smoother's RBPF pass, 512 for refit-rbpf and refit-pool).
 
 Protocol (§IV-C): for each run r = 0 .. runs-1, one simulated protocol recording with motion
 seed ``seed + r`` (50 s at 50 Hz, sensors of Table 3), seen through every configuration;
@@ -124,7 +125,7 @@ def format_reproduction(table: int, result: dict, runs: int, particles: int,
     elif table == 4:
         count = "3000 particles"
     else:
-        count = "default particle counts (3000; RBPF 1024, refit-rbpf and refit-pool 512)"
+        count = "default particle counts (3000; RBPF 1024, map-smoother 128, refit-rbpf and refit-pool 512)"
     lines = [f"{what} ({runs} runs, {count})",
              f"{'row':<{W}}{'source':<10}" + "".join(f"{c:>16}" for c in STATE_NAMES)]
     for label, r in result.items():

@@ -40,7 +40,7 @@ def add_parsers(sub) -> dict:
     r.add_argument("--runs", type=positive_int, default=None,
                    help="simulated recordings per row (default 10; generalisation: 2 per cell)")
     r.add_argument("--particles", type=positive_int, default=None,
-                   help="particles of every particle method (default: 3000; RBPF methods 1024)")
+                   help="particles of every particle method (default: each method's own, `limbkin methods`)")
     r.add_argument("--seed", type=int, default=0, help="first run's seed (default 0)")
     r.add_argument("--duration", type=positive_float, default=None,
                    help="seconds per run (default 50; generalisation: 20)")

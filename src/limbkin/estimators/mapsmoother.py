@@ -9,7 +9,8 @@ plausible split, and a Gauss-Newton fit (IEKS) stays in the basin it starts in.
 :class:`MAPSmoother` therefore:
 
 1. runs the RBPF smoother (:class:`~limbkin.estimators.rbpf.RBPFSmoother`) over the
-   recording (regime-sampling forward pass, IEKS along the heaviest lineages);
+   recording (regime-sampling forward pass, IEKS along the heaviest lineages), with
+   :data:`MAP_PARTICLES` particles;
 2. fits the IEKS under one transition covariance -- the model's ``Q`` (for a model with
    regimes, their moment-matched mixture, :meth:`Regimes.mixture_q`) -- from K + 1 starts:
    the RBPF smoother's mean, and the "neutral splits" of
@@ -39,7 +40,12 @@ Same seed, same output (the RBPF pass is the only random part).  Cost: the RBPF 
 plus (K + 1) x ``iterations`` RTS passes, and ``regime_iterations`` more per distinct
 minimum.
 
-Evidence: docs/negative-results.md ("The MAP smoother's search and weights").
+Why :data:`MAP_PARTICLES` = 128 and not the RBPF's 1024: the pass only starts the fits, and
+with 1024 particles it was most of the method's cost; on the generalisation protocol's
+folds the fewer particles moved the answers by no more than the seed spread.
+
+Evidence: docs/negative-results.md ("The MAP smoother's search and weights");
+docs/results/map-smoother-particles.md (the particle count).
 """
 from __future__ import annotations
 
@@ -58,6 +64,8 @@ from .smoothing import drain, ieks, ieks_steps, laplace_steps, neutral_split_sta
 
 #: upper-arm angles (rad) at which the neutral starts hold the upper arm still
 SPLIT_STARTS = (0.0, 0.4, 0.8, 1.2)
+#: the particles of the RBPF smoother pass that starts the fits (module doc, step 1)
+MAP_PARTICLES = 128
 #: rounds of the regime refinement (:func:`refine_under_regimes`; 0 turns it off) and the
 #: IEKS iterations of each round's refits
 REGIME_ROUNDS, REGIME_ITERATIONS = 1, 5
@@ -162,14 +170,14 @@ class MAPSettings(RBPFSettings):
     regime_iterations: int = REGIME_ITERATIONS
 
 
-@register("map-smoother", kind="offline", settings=MAPSettings, particles=1024, posture=True,
+@register("map-smoother", kind="offline", settings=MAPSettings, particles=MAP_PARTICLES, posture=True,
           summary="offline: MAP trajectories from several upper-arm/elbow splits; best on distal-only layouts")
 class MAPSmoother:
     """Offline: RBPF smoother, then multi-start IEKS over the upper-arm/elbow split (module doc)."""
 
     method = "map-smoother"
 
-    def __init__(self, model: LimbModel, n_particles: int = 1024, *, seed: int = 0, x0=None,
+    def __init__(self, model: LimbModel, n_particles: int = MAP_PARTICLES, *, seed: int = 0, x0=None,
                  split_starts=MAPSettings.split_starts, iterations: int = MAPSettings.iterations,
                  merge_tol: float = MAPSettings.merge_tol,
                  ess_threshold: float = MAPSettings.ess_threshold, backend: str = MAPSettings.backend,
