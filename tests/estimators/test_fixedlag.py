@@ -51,7 +51,7 @@ def test_lag_smoother_on_a_linear_model_is_the_rts_smoother_of_the_data_so_far(s
     t, Z = simulate_linear(m, seed, 120)
     every = 0.5
     res = FixedLagSmoother(m, lag_s=lag, every_s=every, fit_window_s=10.0, x0=X0, iterations=40,
-                           warm_iterations=40).smooth(t, Z)
+                           warm_iterations=40, fit_tol=0.0).smooth(t, Z)   # every fit converged
     np.testing.assert_array_equal(res.time, t)
     solver = _answering_solve(t, lag, every)
     assert len(set(solver)) > 3                      # several solves answered
@@ -226,14 +226,16 @@ def test_lag_smoother_recovers_where_its_bridging_ekf_diverges():
     taken once or twice; without it (``hold_start=False``) the same run is lost, which
     shows the recording exercises the failure.  Both without the regime refinement (step 5
     of the module doc): with it the run is not lost even without the hold start (measured
-    0.042 either way), so the failure is shown on the search alone."""
+    0.042 either way), so the failure is shown on the search alone, and with every fit run
+    to its iterations (``fit_tol`` = 0: the default's early stop keeps this run from being
+    lost even without the hold start, measured 0.048)."""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN)
     rec = simulate(LimbModel.preset("I2A"), 50.0, 50.0, seed=1000, motion="reaching")
     n = int(14.0 * 50)                     # the first 14 s of the 50 s recording
     time, Z, truth = rec.time[:n], rec.Z[:n], rec.truth[:n]
     scores, fallbacks = {}, {}
     for hold in (True, False):
-        s = FixedLagSmoother(model, x0=truth[0], hold_start=hold, regime_rounds=0)
+        s = FixedLagSmoother(model, x0=truth[0], hold_start=hold, regime_rounds=0, fit_tol=0.0)
         res = s.smooth(time, Z)
         e = np.abs(wrap_angle(res.mean[:, 0] - truth[:, 0]))
         scores[hold], fallbacks[hold] = float(np.mean(e) / np.ptp(truth[:, 0])), s.n_hold_fallbacks
@@ -318,7 +320,7 @@ def test_split_every_searches_the_splits_afresh_every_nth_solve(monkeypatch):
     search = 15 * 2                              # iterations x the two neutral splits
 
     def passes_per_solve(**kw):
-        f = FixedLagSmoother(model, lag_s=1.0, every_s=1.0, fit_window_s=5.0, **kw)
+        f = FixedLagSmoother(model, lag_s=1.0, every_s=1.0, fit_window_s=5.0, fit_tol=0.0, **kw)
         out, before = [], calls[0]
         for k in range(len(rec.time)):
             f.push(rec.Z[k], rec.time[k])
@@ -364,7 +366,7 @@ def test_fit_tol_runs_fewer_passes_for_nearly_the_same_answers(monkeypatch):
             rec.time, rec.Z)
         return res, calls[0] - before
 
-    full, n_full = run()
+    full, n_full = run(fit_tol=0.0)
     tol, n_tol = run(fit_tol=0.01)
     assert n_tol < 0.9 * n_full, (n_tol, n_full)
     assert np.max(np.abs(tol.mean - full.mean)[:, [0, 3]] / full.sd[:, [0, 3]]) < 0.5

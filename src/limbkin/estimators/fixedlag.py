@@ -117,10 +117,14 @@ class LagSettings(SolveSettings):
     (``calibrated_sd``, or ``sd_factors`` given explicitly).  Its window is 15 s and its
     bridge compiled, where the refit filters keep 30 s and the NumPy reference: on the
     generalisation protocol's folds the two gave the same accuracy to within 0.003 rad on
-    every I2A motion family, at half the computing (docs/results/lag-smoother-variants.md)."""
+    every I2A motion family, at half the computing (docs/results/lag-smoother-variants.md).
+    Its fits stop early (``fit_tol`` = 0.1): on the same folds that changed phi1 by at most
+    0.001 on every I2A family but the noisy protocol one, with a third fewer RTS passes on
+    reaching motion (docs/results/fit-tol.md)."""
 
     fit_window_s: float = 15.0
     bridge_backend: str = "numba"
+    fit_tol: float = 0.1
     lag_s: float = LAG_S
     calibrated_sd: bool = True
     sd_factors: tuple | None = None
