@@ -126,7 +126,7 @@ def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: i
 
     Day k's samples are ``daily_life(model, seed + k)``'s first ``hours`` hours, stamped in
     UNIX seconds, ``k * 86400 + i / RATE`` s after the first day's wake-up; each day is
-    written with :func:`limbkin.io.write_recording` to ``folder/days/<day>.csv``, so only
+    written with :func:`limbkin.io.write_recording` to ``folder/<day>.csv``, so only
     one day is held in memory.  Also returns each day's metrics on the true motion
     (:func:`limbkin.summary.daily.summarize_day` without draws).
     """
@@ -142,7 +142,6 @@ def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: i
     n = int(round(hours * 3600 * RATE))
     chunk_s = 60.0
     per_chunk = int(round(chunk_s * RATE))
-    (folder / "days").mkdir()
     names = day_names(first, days)
     files, rows, times, truth_rows = [], {}, [], {}
     settings = SummarySettings(draws=0)
@@ -152,7 +151,7 @@ def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: i
         t = np.concatenate([p[0] for p in parts])[:n] + k * 86400.0 + start
         Z = np.concatenate([p[1] for p in parts])[:n]
         X = np.concatenate([p[2] for p in parts])[:n]
-        files.append(folder / "days" / f"{day}.csv")
+        files.append(folder / f"{day}.csv")
         write_recording(files[-1], t, Z, model.channels)
         rows[day] = n
         times.append(t)

@@ -28,7 +28,7 @@ def quick(tmp_path_factory):
 def test_quick_week_goes_through_batch_summarize_and_report(quick):
     work, page = quick
     # the input: 7 day files of 2 minutes, read back from the CSVs the batch was given
-    files = sorted((work / "days").glob("*.csv"))
+    files = sorted(work.glob("????-??-??.csv"))
     assert [f.stem for f in files] == DAYS
     rec = pd.concat([pd.read_csv(f) for f in files], ignore_index=True)
     assert len(rec) == 7 * PER_DAY
@@ -62,7 +62,7 @@ def test_quick_week_goes_through_batch_summarize_and_report(quick):
 
 def test_the_count_check_fails_on_a_missing_part(quick, tmp_path):
     work, _ = quick
-    week = ww.Week(sorted((work / "days").glob("*.csv")), DAYS, {d: PER_DAY for d in DAYS},
+    week = ww.Week(sorted(work.glob("????-??-??.csv")), DAYS, {d: PER_DAY for d in DAYS},
                    np.sort(read_parts(work / "out")["time"].to_numpy()), {})
     table = pd.read_parquet(work / "summary.parquet")
     found = ww.count_output(work / "out")
