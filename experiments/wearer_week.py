@@ -281,7 +281,7 @@ def check_counts(week: Week, found: dict, table) -> list[str]:
     if np.any(np.diff(out_t) <= 0):
         raise CheckFailed("the batch output repeats a time stamp")
     if out_t.shape != week.time.shape or not np.allclose(out_t, week.time, rtol=0, atol=1e-6):
-        raise CheckFailed("the batch output's time stamps are not the recording's")
+        raise CheckFailed("the batch output's time stamps are not the day files'")
     days = list(table["day"])
     if sorted(days) != week.days or len(days) != len(set(days)):
         raise CheckFailed(f"summary rows {days} are not one per simulated day {week.days}")
@@ -569,7 +569,7 @@ def parse_args(argv):
     p.add_argument("--workers", type=int, default=2, help="the batch's worker processes (default 2)")
     p.add_argument("--chunk-hours", type=float, help="the batch's chunks (default 1; --quick 1/60)")
     p.add_argument("--workdir", help="an empty or new folder outside the repository for the "
-                   "recording and the outputs, kept (default: a temporary folder, removed)")
+                   "day files and the outputs, kept (default: a temporary folder, removed)")
     p.add_argument("--markdown", metavar="FILE", help="also write the results page")
     a = p.parse_args(argv)
     a.days = a.days if a.days is not None else 7
