@@ -74,16 +74,31 @@ def write(fold, cases, parts) -> None:
         + "".join(f"# {h}\n" for h in head) + parts.regimes.as_toml() + "\n")
     old = sd_factors.TABLE_PATH.read_text().splitlines()
     keep = [ln[2:] if ln.startswith("# ") else "" for ln in old if ln.startswith("#")]
-    cut = next((i for i, h in enumerate(keep) if h.startswith("[human-adl]")), len(keep))
     tab = {tr: dict(ms) for tr, ms in sd_factors.table().items()}
     for tr in TRANSITIONS:     # the methods fitted now replace theirs; the others' are kept
         tab.setdefault(tr, {}).update({s.partition("+")[0]: f for s, f in parts.sd_factors.items()
                                        if s.partition("+")[2] == tr})
     only = sorted({sp.partition("+")[0] for sp in parts.sd_factors})
-    if set(only) != set(SD_METHODS):       # a refit of some methods: say whose factors are new
-        head[0] += f" (--methods {','.join(only)}; the other methods' factors as before)"
     sd_factors.TABLE_PATH.write_text(sd_factors.format_table(
-        tab, keep[:cut] + ["[human-adl] and [human-adl-reverting]: " + head[0]] + head[1:]))
+        tab, table_header(keep, head, None if set(only) == set(SD_METHODS) else only)))
+
+
+def table_header(keep: list, head: list, only) -> list:
+    """The sd-factor table's header lines after a fit: ``keep`` the table's header before
+    it, ``head`` this fit's (:func:`header`), ``only`` the methods refitted (None: all).
+
+    A fit of every method replaces the ``[human-adl]`` block (the lines from the one that
+    starts with it, and the partial refits' lines before it); a refit of some methods keeps that block -- the fold and the other
+    methods' provenance -- and puts one line before it naming the methods and ``head``'s
+    commit, as experiments/sd_calibration.py records its refits."""
+    cut = next((i for i, h in enumerate(keep) if h.startswith("[human-adl]")), len(keep))
+    if only is None or cut == len(keep):
+        while cut and keep[cut - 1].startswith("refit of [human-adl]"):
+            cut -= 1                     # superseded by the fit of every method
+        first = head[0] + ("" if only is None else f" (--methods {','.join(only)})")
+        return keep[:cut] + ["[human-adl] and [human-adl-reverting]: " + first] + head[1:]
+    return (keep[:cut] + [f"refit of [human-adl] and [human-adl-reverting]: --methods "
+                          f"{','.join(only)}, {head[0]}"] + keep[cut:])
 
 
 def main(argv=None) -> int:

@@ -79,3 +79,26 @@ def test_human_adl_fitting_widens_the_bands_on_held_out_people():
         se = d.std(ddof=1) / np.sqrt(len(d))
         assert d.mean() > 3 * se, (angle, d.mean(), se)
         assert new_c.mean() <= 0.6827 + 3 * new_c.std(ddof=1) / np.sqrt(len(new_c)), (angle, new_c.mean())
+
+
+def test_a_partial_refit_keeps_the_other_methods_provenance():
+    """experiments/human_adl.py: a refit of some methods adds one line naming them and its
+    commit before the ``[human-adl]`` block and keeps the block (the fold, the other
+    methods' provenance); a fit of every method replaces the block."""
+    from experiments.human_adl import table_header
+
+    keep = ["# sd factors", "refit: --regimes human --methods x at commit aaa",
+            "[human-adl] and [human-adl-reverting]: commit: bbb; by experiments/human_adl.py",
+            "the fold 'without strokes': 17 recordings"]
+    head = ["commit: ccc; by experiments/human_adl.py", "the fold 'without strokes': 17 recordings"]
+    once = table_header(keep, head, ["lag-smoother"])
+    assert once == keep[:2] + ["refit of [human-adl] and [human-adl-reverting]: --methods "
+                               "lag-smoother, commit: ccc; by experiments/human_adl.py"] + keep[2:]
+    head2 = ["commit: ddd; by experiments/human_adl.py", head[1]]
+    twice = table_header(once, head2, ["map-smoother", "refit-pool"])
+    assert twice[:3] == once[:3] and "map-smoother,refit-pool, commit: ddd" in twice[3]
+    assert twice[4:] == keep[2:]                     # the block itself is kept
+    full = table_header(twice, head2, None)
+    assert full == keep[:2] + ["[human-adl] and [human-adl-reverting]: " + head2[0], head2[1]]
+    # a table without a [human-adl] block yet gets one
+    assert table_header(keep[:2], head, ["rbpf"])[-2].endswith("(--methods rbpf)")
