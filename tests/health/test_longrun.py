@@ -2,11 +2,21 @@
 streamed through the lagged recommended method, and minutes of it through the online one,
 on the product path.  Every sample is answered exactly once, in order, with no NaN, memory
 stays flat, and the bands stay honest where the split is lost."""
+import multiprocessing
+
 import pytest
 
-from benchmarks.longrun import stream
+from benchmarks.longrun import stream as _stream
 
 pytestmark = pytest.mark.slow
+
+
+def stream(*args, **kw):
+    """benchmarks.longrun.stream in a fresh process: its resident memory is then the
+    stream's own, not that of a test worker that ran other tests before (in CI a worker of
+    840 MiB grew by 11 MiB over a stream whose own process stays within 1 MiB)."""
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_stream, args, kw)
 
 
 def _check(run, samples):
