@@ -269,9 +269,10 @@ def test_the_shipped_limits_fit_mosquittos_parser_and_the_sizing():
     assert re.search(r"^persistent_client_expiration \d+[hdwmy]$", conf, re.M)
 
 
-@needs_openssl
-@needs_mosquitto
-def test_the_shipped_configuration_runs_and_enforces_logins(tmp_path):
+def shipped_broker(tmp_path):
+    """deploy/mosquitto.conf with its paths and ports moved into ``tmp_path``, its passwords
+    made by deploy/make-passwords.sh for :data:`USERS`, as a stopped :class:`ShippedBroker`;
+    also returns the TLS port and the recipe's certificate folder."""
     folder = tmp_path / "broker"
     (folder / "data").mkdir(parents=True)
     tls = make_tls(folder / "certs", "127.0.0.1")
@@ -301,7 +302,15 @@ def test_the_shipped_configuration_runs_and_enforces_logins(tmp_path):
     settings = [ln for ln in conf.splitlines() if ln and not ln.startswith("#")]
     assert not [ln for ln in settings if re.search(r"/(etc|var|run)/", ln)], "a path left unmoved"
 
-    b = ShippedBroker(folder, conf, port)
+    return ShippedBroker(folder, conf, port), tls_port, tls
+
+
+@needs_openssl
+@needs_mosquitto
+def test_the_shipped_configuration_runs_and_enforces_logins(tmp_path):
+    b, tls_port, tls = shipped_broker(tmp_path)
+    folder = b.folder
+    port = b.port
     b.start()
     try:
         assert not connect_reason(port, "home1", USERS["home1"]).is_failure
@@ -322,6 +331,93 @@ def test_the_shipped_configuration_runs_and_enforces_logins(tmp_path):
     assert (folder / "data" / "mosquitto.db").exists()          # persistence, where configured
     log = (folder / "mosquitto.log").read_text()
     assert "u'home1'" in log and "running" in log                 # log file and connection lines
+
+
+class Unacked:
+    """A client that takes QoS 1 deliveries the way the hub does (persistent session,
+    ``manual_ack``) and acknowledges them only when told: ``got`` lists the payloads
+    delivered so far, acknowledged or not."""
+
+    def __init__(self, port, user, client_id):
+        self.c = paho.Client(paho.CallbackAPIVersion.VERSION2, client_id=client_id,
+                             clean_session=False, manual_ack=True)
+        self.c.username_pw_set(user, USERS[user])
+        self.got, self.mids, self.lock = [], [], __import__("threading").Lock()
+        self.c.on_message = self._on_message
+        self.c.connect("127.0.0.1", port, keepalive=10)
+        self.c.loop_start()
+
+    def _on_message(self, client, userdata, m):
+        with self.lock:
+            self.got.append(m.payload.decode())
+            self.mids.append(m.mid)
+
+    def settled(self, quiet=1.0) -> int:
+        """The number delivered once no delivery came for ``quiet`` seconds."""
+        n, since = -1, time.monotonic()
+        while time.monotonic() - since < quiet:
+            with self.lock:
+                if len(self.got) != n:
+                    n, since = len(self.got), time.monotonic()
+            time.sleep(0.05)
+        return n
+
+    def ack_all_until(self, total):
+        """Acknowledge every delivery, as they come, until ``total`` have come."""
+        done, deadline = 0, time.monotonic() + 4 * TIMEOUT
+        while done < total and time.monotonic() < deadline:
+            with self.lock:
+                mids = self.mids[done:]
+            for mid in mids:
+                self.c.ack(mid, 1)
+            done += len(mids)
+            time.sleep(0.01)
+        return done
+
+    def close(self):
+        self.c.disconnect()
+        self.c.loop_stop()
+
+
+@needs_openssl
+@needs_mosquitto
+def test_the_shipped_inflight_limit_bounds_what_the_hub_holds_unacknowledged(tmp_path):
+    """deploy/mosquitto.conf's max_inflight_messages bounds the QoS 1 messages Mosquitto
+    delivers to the hub before the hub acknowledges them (manual_ack: after storing), live
+    and when a backlog queued while the hub was away is replayed; then everything arrives,
+    in order.  After a reconnect Mosquitto 2.0.11 sometimes first delivers again messages
+    the hub had acknowledged; those are duplicates by seq, which the hub ignores
+    (tests/service/test_service.py), so only new ones count against the limit."""
+    limit = int(re.search(r"^max_inflight_messages (\d+)$",
+                          (DEPLOY / "mosquitto.conf").read_text(), re.M).group(1))
+    n = 15 * limit
+    b, _, _ = shipped_broker(tmp_path)
+    b.start()
+    try:
+        home = Client(b.port, "home1", USERS["home1"], client_id="gateway-home1")
+        hub = Unacked(b.port, "limbkin-hub", "limbkin-hub")
+        hub.c.subscribe("limbkin/home1/w1/samples", 1)
+        assert hub.settled(0.3) == 0
+        for i in range(n):                                     # live
+            home.publish("limbkin/home1/w1/samples", f"live {i}")
+        assert hub.settled() == limit
+        assert hub.ack_all_until(n) == n
+        assert hub.got == [f"live {i}" for i in range(n)]
+
+        hub.close()                                             # a backlog while the hub is away
+        for i in range(n):
+            home.publish("limbkin/home1/w1/samples", f"queued {i}")
+        hub = Unacked(b.port, "limbkin-hub", "limbkin-hub")
+        held = hub.settled()
+        new = [g for g in hub.got if g.startswith("queued")]
+        assert 0 < len(new) <= limit, (held, len(new))
+        assert hub.ack_all_until(n + held - len(new)) == n + held - len(new)
+        assert [g for g in hub.got if g.startswith("queued")] == [f"queued {i}" for i in range(n)]
+        assert set(hub.got) - {f"queued {i}" for i in range(n)} <= {f"live {i}" for i in range(n)}
+        hub.close()
+        home.close()
+    finally:
+        b.stop()
 
 
 @needs_openssl
