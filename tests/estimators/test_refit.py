@@ -30,7 +30,8 @@ def sd_table(transition, method):
 
 
 
-LINEAR_SOLVER = dict(every_s=0.5, fit_window_s=10.0, x0=X0, iterations=40, warm_iterations=40)
+LINEAR_SOLVER = dict(every_s=0.5, fit_window_s=10.0, x0=X0, iterations=40, warm_iterations=40,
+                     fit_tol=0.0)          # every fit run to its iterations (converged)
 REFIT_FILTERS = {"refit-filter": lambda m: RefitFilter(m, **LINEAR_SOLVER),
                  # without regimes every particle of the RBPF is the same Kalman filter, and
                  # so is the solve's newest sample: re-anchored at every solve or never
@@ -77,7 +78,7 @@ def test_refit_filter_with_posture_is_the_kalman_filter_with_the_prior_rows():
     # always; refit-pool: the pool of the two
     for cls, gate in ((RefitRBPF, np.inf), (RefitRBPF, 0.0), (RefitPool, 2.0)):
         g = filter(cls(m, 8, every_s=0.1, fit_window_s=10.0, x0=X0, iterations=40,
-                       warm_iterations=40, gate=gate), t, Z)
+                       warm_iterations=40, fit_tol=0.0, gate=gate), t, Z)
         np.testing.assert_allclose(g.mean, mk, atol=1e-6)
         np.testing.assert_allclose(g.cov, Pk, rtol=1e-5, atol=1e-10)
 
@@ -252,7 +253,8 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
     answer's: the covariance check implies it.)"""
     model = with_regimes(LimbModel.preset("I2A"), HUMAN_REVERTING)
     rec = simulate(LimbModel.preset("I2A"), 6.0, 50.0, seed=4, motion="sinusoidal")
-    kw = dict(every_s=0.5, fit_window_s=4.0, bridge_backend="numba", x0=rec.truth[0], calibrated_sd=False)
+    kw = dict(every_s=0.5, fit_window_s=4.0, bridge_backend="numba", fit_tol=0.1, x0=rec.truth[0],
+              calibrated_sd=False)
     pool = RefitPool(model, 64, seed=3, **kw)
     res = filter(pool, rec.time, rec.Z)
     rb = filter(RefitRBPF(model, 64, seed=3, **kw), rec.time, rec.Z)
@@ -272,7 +274,7 @@ def test_refit_pool_pools_refit_filter_and_refit_rbpf_from_one_run():
     np.testing.assert_array_equal(res.regime_probs, rb.regime_probs)
     # by name, with its own sd factors; causal and repeatable like refit-rbpf
     f = make_filter("refit-pool", model, every_s=1.0, ess_threshold=0.3)
-    assert isinstance(f, RefitPool) and f.n_particles == 512 and f.every_s == 1.0
+    assert isinstance(f, RefitPool) and f.n_particles == 128 and f.every_s == 1.0
     np.testing.assert_array_equal(f.sd_scale, sd_table("human-reverting", "refit-pool"))
     assert not np.allclose(f.sd_scale, RefitRBPF(model).sd_scale)
     cut = 163

@@ -53,6 +53,8 @@ from .results import Estimate
 EVERY_S = 0.5
 #: refit-rbpf: its RBPF's particles
 RBPF_PARTICLES = 512
+#: refit-pool: its RBPF's particles
+POOL_PARTICLES = 128
 
 
 @dataclass(frozen=True)
@@ -85,10 +87,14 @@ class PoolSettings(GatedSettings):
     NumPy reference): on the generalisation protocol's folds the pool's phi1 stayed within
     0.006 of the 30 s window's on every motion family of I2A, IA and IAG but the noisy
     protocol family's, at less computing (docs/results/fixed-lag-variants.md against the
-    folds' columns of docs/results/generalisation.md)."""
+    folds' columns of docs/results/generalisation.md).  Its fits stop early (``fit_tol`` =
+    0.1) and its RBPF has 128 particles (:data:`POOL_PARTICLES`, against refit-rbpf's
+    512): on the same folds the two together moved phi1 by at most 0.003 on every motion
+    family of I2A, IA and IAG but the protocol one's (docs/results/refit-pool-variants.md)."""
 
     fit_window_s: float = 15.0
     bridge_backend: str = "numba"
+    fit_tol: float = 0.1
 
 
 class RefitAnswer(NamedTuple):
@@ -248,7 +254,7 @@ class RefitRBPF(OnlineFilter):
                         collapsed=er.collapsed, regime_probs=er.regime_probs, minor_mode=g.minor)
 
 
-@register("refit-pool", kind="online", settings=PoolSettings, particles=RBPF_PARTICLES, posture=True,
+@register("refit-pool", kind="online", settings=PoolSettings, particles=POOL_PARTICLES, posture=True,
           summary="online: the equal-weight pool of refit-filter's and refit-rbpf's answers; best online")
 class RefitPool(OnlineFilter):
     """``refit-pool``: the equal-weight pool of ``refit-filter``'s and ``refit-rbpf``'s
@@ -264,7 +270,7 @@ class RefitPool(OnlineFilter):
 
     method = "refit-pool"
 
-    def __init__(self, model: LimbModel, n_particles: int = RBPF_PARTICLES, *, seed: int = 0,
+    def __init__(self, model: LimbModel, n_particles: int = POOL_PARTICLES, *, seed: int = 0,
                  x0=None, **options):
         super().__init__(model, x0)
         s = settings_for(self.method, options)
