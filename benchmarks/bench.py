@@ -275,11 +275,11 @@ def wearers_in_real_time(model, n_particles=3000, duration=20.0, workers=None):
 
 def streaming_seconds(method: str = "lag-smoother", duration: float = 60.0, seed: int = 1):
     """``lag-smoother`` (I2A, human regimes, 2 s late), ``refit-filter`` or ``refit-pool`` (its
-    RBPF 512 particles; the same as ``refit-rbpf``'s computing) fed a simulated
+    defaults: a 128-particle RBPF and fits that stop early) fed a simulated
     reaching recording sample by sample: the computing time of each second of data (the
     pushes or steps of its 50 samples, some of which run the fits), for the seconds after
-    the method's fit window has filled (15 s for ``lag-smoother``, 30 s for the refit
-    filters; the steady cost), and for those before; and each sample's
+    the method's fit window has filled (15 s for ``lag-smoother`` and ``refit-pool``, 30 s
+    for ``refit-filter``; the steady cost), and for those before; and each sample's
     own time in the steady part (the refit filter's samples that run a fit take longest).
     Returns (steady, filling, per-sample steady) arrays."""
     from limbkin.estimators import FixedLagSmoother, RefitFilter, RefitPool
