@@ -1,8 +1,14 @@
 """``python benchmarks/fleet.py``: throughput of ``limbkin batch`` on a synthetic fleet.
 
-A fleet of ``--wearers`` simulated I2A wearers (``limbkin.simulate``, 50 Hz) of
-``--minutes`` each is estimated in mode ``--mode`` with ``--method`` (default ``c-ekf``)
-into a Parquet dataset twice:
+A fleet of ``--wearers`` simulated I2A wearers (50 Hz) of ``--minutes`` each is estimated
+in mode ``--mode`` with ``--method`` (default ``c-ekf``) into a Parquet dataset twice.  The
+wearers' motion (``--motion``): ``human`` (the default), real human arm trajectories of
+``../shared/data/arm_motion`` (UE-ADL), each wearer one subject's trials chained into
+continuous activity (:func:`limbkin.simulate.human.human_states`; the subjects taken in
+turn), read by the layout's sensors with the errors left after a calibration and the arm
+swaying 10 degrees rms out of its plane (:mod:`limbkin.simulate.sensors`), as the
+generalisation protocol's human family; or ``simulator``, :func:`limbkin.simulate.simulate`'s
+own motion and white noise.  Each is run
 
 1. in one process, without Dask: each chunk estimated and written in turn (the work the
    cluster spreads);
@@ -39,17 +45,35 @@ def cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def make_fleet(folder: Path, wearers: int, minutes: float) -> list[Path]:
+#: the human wearers' out-of-plane sway (degrees rms), as the protocol's human family
+SWAY_DEG = 10.0
+
+
+def make_fleet(folder: Path, wearers: int, minutes: float, motion: str = "human") -> list[Path]:
+    """``wearers`` recording CSVs of ``minutes`` each in ``folder`` (module doc, ``motion``);
+    wearer k is seeded 100 + k."""
+    import numpy as np
+
     from limbkin.io import write_recording
     from limbkin.model import LimbModel
-    from limbkin.simulate import simulate
+    from limbkin.simulate import human, sensors, simulate
 
     model = LimbModel.preset("I2A")
+    if motion == "human":
+        subjects = human.subjects()
+        pools = {s: human.trials(subjects=(s,)) for s in subjects}
     paths = []
     for k in range(wearers):
-        r = simulate(model, minutes * 60.0, 50.0, seed=100 + k)
         p = folder / f"wearer{k:02d}.csv"
-        write_recording(p, r.time, r.Z, r.channels)
+        if motion == "human":
+            rng = np.random.default_rng(100 + k)
+            t, X, _ = human.human_states(pools[subjects[k % len(subjects)]], minutes * 60.0, 50.0, rng)
+            body = sensors.out_of_plane(t, SWAY_DEG, rng)
+            Z = sensors.sense(model, X, rng, sensors.SensorErrors.calibrated(), body).Z
+            write_recording(p, t, Z, model.channels)
+        else:
+            r = simulate(model, minutes * 60.0, 50.0, seed=100 + k)
+            write_recording(p, r.time, r.Z, r.channels)
         paths.append(p)
     return paths
 
@@ -92,6 +116,8 @@ def main(argv=None):
     ap.add_argument("--mode", default="online")
     ap.add_argument("--method", default="c-ekf", help="default c-ekf; e.g. c-erpf --particles 300")
     ap.add_argument("--particles", type=int, default=None)
+    ap.add_argument("--motion", choices=("human", "simulator"), default="human",
+                    help="the wearers' motion (module doc; default human: the arm-motion data)")
     a = ap.parse_args(argv)
 
     import dask
@@ -100,10 +126,17 @@ def main(argv=None):
     dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
 
     import limbkin  # noqa: F401  (compile / load the kernels before timing)
+    from limbkin.errors import InputError
     from limbkin.fleet import read_parts, run_fleet
 
     tmp = Path(tempfile.mkdtemp(prefix="limbkin-fleet-bench-"))
-    paths = make_fleet(tmp, a.wearers, a.minutes)
+    t0 = time.perf_counter()
+    try:
+        paths = make_fleet(tmp, a.wearers, a.minutes, a.motion)
+    except InputError as e:
+        print(f"fleet: {e}", file=sys.stderr)
+        return 2
+    t_make = time.perf_counter() - t0
     data_s = a.wearers * a.minutes * 60.0
     # warm-up: load the compiled kernels in this process
     single_process(paths[:1], tmp / "warm", a.mode, a.method, a.particles)
@@ -131,8 +164,12 @@ def main(argv=None):
     same = read_parts(tmp / "single").drop(columns=[]).equals(read_parts(tmp / "cluster"))
 
     speedup = t_single / t_cluster
+    motion = ("real human arm motion (UE-ADL trials chained, one subject each; calibrated "
+              f"sensor errors, {SWAY_DEG:g} deg out-of-plane sway)" if a.motion == "human"
+              else "limbkin.simulate's motion, white noise")
     print(f"fleet: {a.wearers} wearers x {a.minutes:g} min I2A at 50 Hz ({data_s / 3600:g} h of data), "
           f"{rep.method} + {rep.transition}, mode {a.mode}, {rep.computed} chunks, {os.cpu_count()} cores")
+    print(f"motion: {motion}; recordings simulated and written in {t_make:.1f} s (not included)")
     print(f"single process : {t_single:7.2f} s wall, {t_single / data_s * 1e3:.3f} ms of computing "
           f"per s of data ({data_s / t_single:,.0f} x real time), CPU {cpu_single:.2f} s, "
           f"peak memory {rss_single:.0f} MiB")
@@ -146,4 +183,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

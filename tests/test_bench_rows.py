@@ -1,6 +1,7 @@
 """The recommended methods' rows of benchmarks/bench.py (``--recommended``), on a tiny
 recording: one row per mode, naming what :func:`limbkin.recommend` names, with figures that
-hang together.  Structure only: speed is measured by the benchmark, never by a test."""
+hang together; and the fleet benchmark's wearers.  Structure only: speed is measured by the
+benchmarks, never by a test."""
 import math
 
 import numpy as np
@@ -79,3 +80,25 @@ def test_a_stream_shorter_than_its_settling_time_is_refused():
     t = np.arange(10) / 50.0
     with pytest.raises(ValueError, match="no sample"):
         mode_figures(model, t, np.zeros((10, len(model.channels))), "online", settle_s=1.0)
+
+
+def test_the_fleet_benchmarks_human_wearers_are_arm_motion_read_by_i2a(tmp_path):
+    """benchmarks/fleet.py --motion human: each wearer a recording CSV of I2A channels at
+    50 Hz, moving, each wearer's different (another subject, another seed); the same seeds
+    give the same bytes."""
+    from benchmarks.fleet import make_fleet
+    from limbkin.api import read_recording
+
+    runs = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        runs.append(make_fleet(tmp_path / name, 2, 0.5, "human"))
+    assert [p.read_bytes() for p in runs[0]] == [p.read_bytes() for p in runs[1]]
+    recs = [read_recording(p, "I2A") for p in runs[0]]
+    for r in recs:
+        assert len(r.time) == 1500 and np.allclose(np.diff(r.time), 0.02)
+        assert np.all(np.isfinite(r.Z))
+        # the forearm's accelerometer reads about g; the arm's motion moves its readings
+        assert np.median(np.linalg.norm(r.Z[:, :2], axis=1)) == pytest.approx(9.81, rel=0.15)
+        assert np.std(r.Z[:, 0]) > 0.5
+    assert not np.allclose(recs[0].Z, recs[1].Z)
