@@ -1,14 +1,14 @@
 """``python benchmarks/fleet.py``: throughput of ``limbkin batch`` on a synthetic fleet.
 
 A fleet of ``--wearers`` simulated I2A wearers (50 Hz) of ``--minutes`` each is estimated
-in mode ``--mode`` with ``--method`` (default ``c-ekf``) into a Parquet dataset twice.  The
+in mode ``--mode`` with ``--method`` (default ``c-ekf``) into a Parquet dataset.  The
 wearers' motion (``--motion``): ``human`` (the default), real human arm trajectories of
 ``../shared/data/arm_motion`` (UE-ADL), each wearer one subject's trials chained into
 continuous activity (:func:`limbkin.simulate.human.human_states`; the subjects taken in
 turn), read by the layout's sensors with the errors left after a calibration and the arm
 swaying 10 degrees rms out of its plane (:mod:`limbkin.simulate.sensors`), as the
 generalisation protocol's human family; or ``simulator``, :func:`limbkin.simulate.simulate`'s
-own motion and white noise.  Each is run
+own motion and white noise.  The fleet is estimated twice:
 
 1. in one process, without Dask: each chunk estimated and written in turn (the work the
    cluster spreads);
