@@ -1,6 +1,6 @@
 """The long-run benchmark (benchmarks/longrun.py) in CI: an hour of continuous daily life
-streamed through the lagged recommended method, and minutes of it through the online one,
-on the product path.  Every sample is answered exactly once, in order, with no NaN, memory
+streamed through the lagged recommended method and through the online one, on the product
+path.  Every sample is answered exactly once, in order, with no NaN, memory
 stays flat, and the bands stay honest where the split is lost."""
 import multiprocessing
 
@@ -41,6 +41,12 @@ def test_an_hour_of_daily_life_through_the_lagged_method():
         assert min(b.cover2) >= 0.85, [blk.cover2 for blk in run.blocks]
 
 
-def test_minutes_of_daily_life_through_the_online_method():
-    run = stream("online", hours=4 / 60, block_h=1 / 60, chunk_s=20.0)
-    _check(run, 4 * 60 * 50)
+def test_an_hour_of_daily_life_through_the_online_method():
+    """The same hour through the online recommended method, each sample answered at once.
+    Its split is lost at rest as the lagged method's is, and with no future in view its
+    +-2 sd bands hold less often (measured: both angles 80-90 % per block); below 77 %
+    they would claim a certainty the estimate does not have."""
+    run = stream("online", hours=1.0, block_h=0.25, chunk_s=20.0)
+    _check(run, 3600 * 50)
+    for b in run.blocks:
+        assert min(b.cover2) >= 0.77, [blk.cover2 for blk in run.blocks]
