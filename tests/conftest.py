@@ -21,6 +21,24 @@ if str(TESTS) not in sys.path:
 pytest.register_assert_rewrite("helpers")
 
 
+def pytest_collection_modifyitems(config, items):
+    """Start the ``longrun`` tests first, one at the head of each part of the collection.
+
+    ``make test`` runs ``--dist worksteal``: each worker is first handed one contiguous
+    part of the collection (half of it on two workers), and an idle worker steals from
+    the tail of another's.  A test that streams for minutes is then best at the head of a
+    part: it starts at once, beside the other worker's, and the short tests fill in around
+    it; left where it falls it may start when little else is left, and the run waits for
+    it alone.  Without xdist the order changes nothing but what runs first."""
+    long = [it for it in items if it.get_closest_marker("longrun") is not None]
+    if not long:
+        return
+    order = [it for it in items if it.get_closest_marker("longrun") is None]
+    for k, it in enumerate(long):                      # increasing positions: exact heads
+        order.insert(k * len(items) // len(long), it)
+    items[:] = order
+
+
 @pytest.fixture(params=["D2A", "DA", "IAG", "I2A"])
 def preset(request):
     return LimbModel.preset(request.param)

@@ -8,7 +8,7 @@ import pytest
 
 from benchmarks.longrun import stream as _stream
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.longrun]
 
 
 def stream(*args, **kw):
