@@ -14,6 +14,7 @@ import re
 import shutil
 import ssl
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -342,7 +343,7 @@ class Unacked:
         self.c = paho.Client(paho.CallbackAPIVersion.VERSION2, client_id=client_id,
                              clean_session=False, manual_ack=True)
         self.c.username_pw_set(user, USERS[user])
-        self.got, self.mids, self.lock = [], [], __import__("threading").Lock()
+        self.got, self.mids, self.lock = [], [], threading.Lock()
         self.c.on_message = self._on_message
         self.c.connect("127.0.0.1", port, keepalive=10)
         self.c.loop_start()
