@@ -14,17 +14,19 @@ named by their file, the files must not overlap in time).  The batch writes them
 ``day=`` partitions by the UTC day, which is what the summaries and the report read; the
 nights fall between files, so every day begins its own chunks, estimated from the prior.
 
-Why ``c-ekf``: the recommended methods compute 0.1-0.4 s per second of data
-(:data:`RECOMMENDED_S_PER_S`), so a wearer-week with them is days of CPU on a 2-core
-machine; the cheap online filter makes the chain's own costs (reading, chunking, Dask,
-Parquet, summaries, report) visible within minutes.
+The method: ``--method`` (default ``c-ekf``) and ``--mode`` (default online);
+``--method recommended`` lets the batch pick the recommended method for the mode.  Why
+``c-ekf`` by default: the recommended methods compute 0.04-0.12 s per second of data
+(benchmarks/last_run.txt), so a wearer-week with them is hours of CPU on a 2-core machine;
+the cheap online filter makes the chain's own costs (reading, chunking, Dask, Parquet,
+summaries, report) visible within minutes.
 
 Stages, each through the real CLI in a child process (``python -m limbkin``), timed by wall
 clock, with the CPU time and the peak resident memory of the child and all its descendants
 (the batch's Dask workers) sampled by ``psutil``:
 
 1. simulate the week and write the day files (in this process);
-2. ``limbkin batch DAY1.csv ... DAYn.csv --mode online --method c-ekf --workers N --wearer W``;
+2. ``limbkin batch DAY1.csv ... DAYn.csv --mode MODE [--method M] --workers N --wearer W``;
 3. ``limbkin summarize OUT -o summary.parquet``;
 4. ``limbkin report OUT -o report.html``.
 
@@ -32,7 +34,9 @@ Checked (a failure is a one-line error and exit status 1): every input sample is
 batch output exactly once (rows per day against the rows simulated for that day, and the
 output's time stamps against the input's), and every day has one summary row whose
 ``n_samples`` is that day's input rows.  The same metrics computed on the true motion (no
-draws) are printed beside the estimate's, to show what the cheap filter's summaries say.
+draws) are printed beside the estimate's, and compared metric by metric with the
+estimate's at the same confident samples (:func:`truth_on_confident`): the fraction of
+metric-days within 1 and 2 of their sd tests the summaries' bands on this motion.
 
 Everything is written under a work folder (a temporary one, removed afterwards, unless
 ``--workdir`` names one, which must be empty and outside the repository and is kept).
@@ -63,14 +67,15 @@ RATE = 50.0
 LAYOUT = "I2A"
 METHOD = "c-ekf"
 MODE = "online"
+#: ``--method recommended``: the batch picks the recommended method for the mode
+RECOMMENDED = "recommended"
 WEARER = "w01"
 #: the first worn hour of every day (UTC) and the latest a day's wear may end
 WAKE_HOUR = 7
 LAST_HOUR = 24
-#: the recommended methods' seconds of computing per second of data on one core, from
-#: benchmarks/last_run.txt (``bash benchmarks/run.sh``; not remeasured by this driver)
-RECOMMENDED_S_PER_S = {"map-smoother (offline)": 0.1441, "lag-smoother (lagged)": 0.0733,
-                       "refit-pool (online)": 0.2239}
+#: where the recommended methods' seconds of computing per second of data on one core are
+#: read from (``bash benchmarks/run.sh`` writes it; not remeasured by this driver)
+LAST_RUN = ROOT / "benchmarks" / "last_run.txt"
 #: the summary columns shown per day: (column, heading, decimals)
 SHOWN = (("active_min", "active min", 1), ("gmac_min", "GMAC min", 1),
          ("n_movements", "movements", 0), ("move_min", "moving min", 1),
@@ -116,6 +121,21 @@ class Week:
     truth_rows: dict
 
 
+def recommended_costs() -> dict:
+    """{"method (transition), mode": s per s of data} of each mode's recommended row in
+    :data:`LAST_RUN` (the first row per mode of its table; empty when it is absent)."""
+    import re
+
+    found = {}
+    if not LAST_RUN.exists():
+        return found
+    for line in LAST_RUN.read_text().splitlines():
+        m = re.match(r"(offline|lagged|online)\s+(\S+ \([^)]*\))\s+([0-9.]+)\s", line)
+        if m and not any(k.endswith(f", {m[1]}") for k in found):
+            found[f"{m[2]}, {m[1]}"] = float(m[3])
+    return found
+
+
 def day_names(first: dt.date, n: int) -> list[str]:
     """The ISO dates of ``n`` consecutive days from ``first``."""
     return [(first + dt.timedelta(days=k)).isoformat() for k in range(n)]
@@ -133,24 +153,17 @@ def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: i
     from limbkin.fleet import parse_start, utc_ns
     from limbkin.io import write_recording
     from limbkin.model import LimbModel
-    from limbkin.simulate.stress import daily_life
     from limbkin.summary import SummarySettings
     from limbkin.summary.daily import summarize_day
 
     model = LimbModel.load(LAYOUT)
     start = parse_start(start_iso(first))
     n = int(round(hours * 3600 * RATE))
-    chunk_s = 60.0
-    per_chunk = int(round(chunk_s * RATE))
     names = day_names(first, days)
     files, rows, times, truth_rows = [], {}, [], {}
     settings = SummarySettings(draws=0)
     for k, day in enumerate(names):
-        gen = daily_life(model, seed=seed + k, rate=RATE, chunk_s=chunk_s)
-        parts = [next(gen) for _ in range(-(-n // per_chunk))]
-        t = np.concatenate([p[0] for p in parts])[:n] + k * 86400.0 + start
-        Z = np.concatenate([p[1] for p in parts])[:n]
-        X = np.concatenate([p[2] for p in parts])[:n]
+        t, Z, X = simulate_day(model, seed, k, n, start)
         files.append(folder / f"{day}.csv")
         write_recording(files[-1], t, Z, model.channels)
         rows[day] = n
@@ -161,6 +174,51 @@ def simulate_week(folder: Path, days: int, hours: float, first: dt.date, seed: i
                 "phi2_sd": zeros, "omega2_sd": zeros, "flags": np.zeros(n, np.int64)}
         truth_rows[day], _ = summarize_day(cols, settings, np.random.default_rng(0))
     return Week(files, names, rows, np.concatenate(times), truth_rows)
+
+
+def simulate_day(model, seed: int, k: int, n: int, start: float):
+    """Day k's first ``n`` samples (module doc): time stamps (UNIX s), readings, true states;
+    the same arrays on every call with the same arguments."""
+    from limbkin.simulate.stress import daily_life
+
+    chunk_s = 60.0
+    gen = daily_life(model, seed=seed + k, rate=RATE, chunk_s=chunk_s)
+    parts = [next(gen) for _ in range(-(-n // int(round(chunk_s * RATE))))]
+    t = np.concatenate([p[0] for p in parts])[:n] + k * 86400.0 + start
+    return t, np.concatenate([p[1] for p in parts])[:n], np.concatenate([p[2] for p in parts])[:n]
+
+
+def truth_on_confident(out: Path, week: Week, first: dt.date, seed: int, hours: float) -> dict:
+    """Each day's metrics on the true motion at the samples the estimate's summary used:
+    the true angles and rates with the estimate's phi sds and flags, so that the same
+    samples are confident (no draws).  {day: row}.  The day is simulated again (the same
+    arrays) and read back from the batch output one day at a time."""
+    import pyarrow.parquet as pq
+
+    from limbkin.fleet import parse_start, utc_ns
+    from limbkin.model import LimbModel
+    from limbkin.summary import SummarySettings
+    from limbkin.summary.daily import summarize_day
+
+    model = LimbModel.load(LAYOUT)
+    start = parse_start(start_iso(first))
+    n = int(round(hours * 3600 * RATE))
+    settings = SummarySettings(draws=0)
+    rows = {}
+    for k, day in enumerate(week.days):
+        t, _, X = simulate_day(model, seed, k, n, start)
+        parts = sorted((out / f"wearer={WEARER}" / f"day={day}").glob("part-*.parquet"))
+        tab = [pq.read_table(f, columns=["time", "phi1_sd", "phi2_sd", "flags"]) for f in parts]
+        got = {c: np.concatenate([x.column(c).to_numpy() for x in tab]) for c in tab[0].column_names}
+        order = np.argsort(got["time"], kind="stable")
+        if len(order) != n or not np.allclose(got["time"][order], t, rtol=0, atol=1e-6):
+            raise CheckFailed(f"{day}: the batch output's time stamps are not the day's")
+        cols = {"time": t, "utc": utc_ns(t, 0.0), "phi1": X[:, 0], "omega1": X[:, 1],
+                "phi2": X[:, 3], "omega2": X[:, 4], "phi1_sd": got["phi1_sd"][order],
+                "phi2_sd": got["phi2_sd"][order], "omega1_sd": np.zeros(n),
+                "omega2_sd": np.zeros(n), "flags": got["flags"][order].astype(np.int64)}
+        rows[day], _ = summarize_day(cols, settings, np.random.default_rng(0))
+    return rows
 
 
 def start_iso(first: dt.date) -> str:
@@ -341,7 +399,7 @@ def summary_rows(table, week: Week) -> tuple[list[str], list[str]]:
 
 
 def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, workers: int,
-        chunk_hours: float) -> dict:
+        chunk_hours: float, method: str = METHOD, mode: str = MODE) -> dict:
     """The whole chain in ``workdir`` (module doc); returns what the page reports."""
     import pandas as pd
 
@@ -357,7 +415,8 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
                          f"{csv_bytes(week) / 1e6:.1f} MB)"],
                         others_cpu_s=max(0.0, busy_cpu_s() - busy0 - cpu)))
     out, summary, report = workdir / "out", workdir / "summary.parquet", workdir / "report.html"
-    batch_args = ["batch", *week.files, "--layout", LAYOUT, "--mode", MODE, "--method", METHOD,
+    chosen = [] if method == RECOMMENDED else ["--method", method]
+    batch_args = ["batch", *week.files, "--layout", LAYOUT, "--mode", mode, *chosen,
                   "--workers", workers, "--wearer", WEARER,
                   "--chunk-hours", repr(chunk_hours), "-o", out]
     stages.append(run_stage("batch", batch_args, log))
@@ -373,14 +432,79 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
             "summary_bytes": summary.stat().st_size, "report_bytes": report.stat().st_size,
             "parts": len(list(out.rglob("part-*.parquet"))), "days": days, "hours": hours,
             "workers": workers, "chunk_hours": chunk_hours, "first": first, "seed": seed,
-            "batch_args": batch_args}
+            "batch_args": batch_args, "method": batch_method(out), "mode": mode,
+            "asked": method,
+            "against": against_truth(table, week, truth_on_confident(out, week, first, seed, hours))}
+
+
+def batch_method(out: Path) -> str:
+    """The method and transition the batch ran, from its manifest: ``method + transition``."""
+    import json
+
+    m = json.loads((out / "manifest.json").read_text())
+    return f"{m['method']} + {m['transition']}" if m.get("transition") else str(m["method"])
+
+
+@dataclass
+class Against:
+    """One summary metric against the same metric on the true motion, over the days:
+    the mean of estimate − truth, the mean reported sd, and the fraction of days whose
+    |estimate − truth| ≤ 1 sd and ≤ 2 sd."""
+
+    metric: str
+    bias: float
+    sd: float
+    within1: float
+    within2: float
+    days: int
+
+
+def against_truth(table, week: Week, truth: dict) -> list[Against]:
+    """Every summary metric that has an ``_sd`` column and a finite value on both sides,
+    against the truth's (``truth``: {day: row}, :func:`truth_on_confident`); in the
+    table's column order."""
+    rows = {r["day"]: r for _, r in table.iterrows()}
+    out = []
+    for c in table.columns:
+        if (c.endswith("_sd") or f"{c}_sd" not in table.columns
+                or any(c not in truth[day] for day in week.days)):
+            continue    # the truth has no second arm: no use or magnitude ratio
+        d, s = [], []
+        for day in week.days:
+            e, sd, t = (float(rows[day][c]), float(rows[day][f"{c}_sd"]),
+                        float(truth[day][c]))
+            if np.isfinite(e) and np.isfinite(sd) and np.isfinite(t):
+                d.append(e - t)
+                s.append(sd)
+        if not d:
+            continue
+        d, s = np.array(d), np.array(s)
+        out.append(Against(c, float(d.mean()), float(s.mean()), float(np.mean(np.abs(d) <= s)),
+                           float(np.mean(np.abs(d) <= 2 * s)), len(d)))
+    return out
+
+
+def against_lines(rows: list[Against]) -> list[str]:
+    """The comparison with the truth as Markdown table lines, and a last line pooling the
+    metrics (the fraction of metric-days within 1 and 2 sd)."""
+    lines = ["| metric | days | mean estimate − truth | mean sd | within 1 sd | within 2 sd |",
+             "|---|---|---|---|---|---|"]
+    for a in rows:
+        lines.append(f"| `{a.metric}` | {a.days} | {a.bias:+.3g} | {a.sd:.3g} | "
+                     f"{100 * a.within1:.0f} % | {100 * a.within2:.0f} % |")
+    n = sum(a.days for a in rows)
+    w1 = sum(a.within1 * a.days for a in rows) / max(n, 1)
+    w2 = sum(a.within2 * a.days for a in rows) / max(n, 1)
+    lines.append(f"| **all {len(rows)} metrics** | {n} metric-days | | | **{100 * w1:.0f} %** | "
+                 f"**{100 * w2:.0f} %** |")
+    return lines
 
 
 def figure_lines(r: dict) -> list[str]:
     """The printed figures (also the page's)."""
     b = next(s for s in r["stages"] if s.name == "batch")
     lines = [f"data: {r['days']} days x {r['hours']:g} h at {RATE:g} Hz = {r['samples']:,} samples, "
-             f"{r['data_s'] / 3600:.1f} h of data"]
+             f"{r['data_s'] / 3600:.1f} h of data; {r['method']}, mode {r['mode']}"]
     for s in r["stages"]:
         mem = (f", peak {s.peak_mib:,.0f} MiB (summed over {s.processes} "
                f"process{'es' if s.processes != 1 else ''})"
@@ -395,6 +519,13 @@ def figure_lines(r: dict) -> list[str]:
                  f"{r['parquet_bytes'] / 1e6:,.1f} MB ({r['parquet_bytes'] / r['samples']:.1f} "
                  f"B/sample); manifest {r['manifest_bytes'] / 1e3:.1f} kB; summary "
                  f"{r['summary_bytes'] / 1e3:.1f} kB; report {r['report_bytes'] / 1e6:.2f} MB")
+    rows = r["against"]
+    n = sum(a.days for a in rows)
+    lines.append("against the truth: " + ", ".join(
+        f"{a.metric} {a.bias:+.3g} (sd {a.sd:.3g})" for a in rows))
+    lines.append(f"against the truth: {n} metric-days, within 1 sd "
+                 f"{100 * sum(a.within1 * a.days for a in rows) / max(n, 1):.0f} %, within 2 sd "
+                 f"{100 * sum(a.within2 * a.days for a in rows) / max(n, 1):.0f} %")
     return lines + r["checks"]
 
 
@@ -403,8 +534,8 @@ def markdown(r: dict, header: str) -> str:
     st = {s.name: s for s in r["stages"]}
     est, tru = summary_rows(r["table"], r["week"])
     week_s = r["data_s"]
-    cost = [f"| {m} | {v:.3f} | {v * week_s / 3600:,.1f} h | {v * week_s / 3600 / r['workers']:,.1f} h |"
-            for m, v in RECOMMENDED_S_PER_S.items()]
+    cost = [f"| {m} | {v:.4f} | {v * week_s / 3600:,.2f} h | {v * week_s / 3600 / r['workers']:,.2f} h |"
+            for m, v in recommended_costs().items()]
     b = st["batch"]
     stage_rows = []
     for s in r["stages"]:
@@ -417,12 +548,13 @@ def markdown(r: dict, header: str) -> str:
                          for a in r["batch_args"])]
     return "\n".join([
         header,
-        "# A wearer-week through batch, summarize and report",
+        ("# A wearer-week" if r["days"] == 7 else f"# {r['days']} days of a wearer")
+        + " through batch, summarize and report",
         "",
         f"One simulated {LAYOUT} wearer, {r['days']} days of {r['hours']:g} h of wear "
         f"({WAKE_HOUR:02d}:00 to {clock(WAKE_HOUR + r['hours'])} UTC from {r['first']}) at "
         f"{RATE:g} Hz: {r['samples']:,} samples, {week_s / 3600:.1f} h of data, through the "
-        f"real CLI: `limbkin batch` (method `{METHOD}`, {r['workers']} workers, "
+        f"real CLI: `limbkin batch` (`{r['method']}`, mode {r['mode']}, {r['workers']} workers, "
         f"{r['chunk_hours']:g} h chunks), `limbkin summarize` and `limbkin report`. "
         "Made by `experiments/wearer_week.py` (its docstring has the details).",
         "",
@@ -441,17 +573,7 @@ def markdown(r: dict, header: str) -> str:
         "--wearer` (docs/fleet.md: the parts are named by their file, and files of a "
         f"wearer that overlap in time are refused). {night_note(r)}",
         "",
-        "**Why `c-ekf`.** The recommended methods compute, per second of data on one core "
-        "(benchmarks/last_run.txt, `bash benchmarks/run.sh` on this shared machine; not "
-        "remeasured here), and would take on this week:",
-        "",
-        "| method | s per s of data | CPU for this week | wall on "
-        f"{r['workers']} cores |",
-        "|---|---|---|---|",
-        *cost,
-        "",
-        "so the cheap online filter is run instead: this page measures the chain, not the "
-        "estimates' accuracy ([choosing-a-method.md](../choosing-a-method.md) has that).",
+        why_method(r, cost),
         "",
         "## Costs",
         "",
@@ -463,7 +585,7 @@ def markdown(r: dict, header: str) -> str:
         f"* batch: **{b.wall_s / week_s:.5f} s of wall time per second of data** on "
         f"{r['workers']} workers ({b.cpu_s / week_s:.5f} s of CPU per second of data, all "
         f"processes: reading the CSV, planning, the workers, writing {r['parts']} parts); "
-        f"a week of data in {b.wall_s / 60:.1f} min.",
+        f"{'a week' if r['days'] == 7 else 'these days'} of data in {b.wall_s / 60:.1f} min.",
         f"* sizes: the {r['days']} day files {r['csv_bytes'] / 1e6:,.1f} MB "
         f"({r['csv_bytes'] / r['samples']:.1f} B/sample); the Parquet parts "
         f"{r['parquet_bytes'] / 1e6:,.1f} MB (**{r['parquet_bytes'] / r['samples']:.1f} bytes "
@@ -508,9 +630,55 @@ def markdown(r: dict, header: str) -> str:
         "",
         *tru,
         "",
-        contrast(r),
+        *against_section(r),
         "",
+        *([contrast(r), ""] if r["asked"] == METHOD else []),
     ])
+
+
+def why_method(r: dict, cost: list) -> str:
+    """The paragraph on the method run, with the recommended methods' costs."""
+    table = "\n".join(["| method, mode | s per s of data | CPU for these days | wall on "
+                       f"{r['workers']} cores |", "|---|---|---|---|", *cost])
+    if r["asked"] == METHOD:
+        return ("**Why `c-ekf`.** The recommended methods compute, per second of data on one "
+                "core (benchmarks/last_run.txt, `bash benchmarks/run.sh`; not remeasured "
+                "here), and would take on these days:\n\n" + table + "\n\nso the cheap online "
+                "filter is run instead: this page measures the chain, not the estimates' "
+                "accuracy ([choosing-a-method.md](../choosing-a-method.md) has that).")
+    return (f"**Why `{r['method']}`.** It is the method `limbkin batch --mode {r['mode']}` "
+            f"picks for {LAYOUT} (`limbkin.recommend`). The recommended methods compute, per "
+            "second of data on one core (benchmarks/last_run.txt, `bash benchmarks/run.sh`; "
+            "not remeasured here):\n\n" + table + "\n\nThe batch's own figure below "
+            "includes reading, chunking with overlap, Dask and Parquet.")
+
+
+def against_section(r: dict) -> list[str]:
+    """The section comparing the summaries with the truth's at the same samples."""
+    return [
+        "## The summaries against the truth",
+        "",
+        "Each metric of each day against the same metric on the true motion at the samples "
+        "the estimate's summary used (the true angles and rates with the estimate's phi sds "
+        "and flags, so that the same samples are confident; no draws): the bands of the "
+        "summaries are tested, not which samples are confident. With honest sds about 68 % "
+        "of the metric-days lie within 1 sd and 95 % within 2 sd (fewer for metrics whose sd "
+        "is a lower bound, docs/summaries.md).",
+        "",
+        *against_lines(r["against"]),
+        "",
+        confident_note(r),
+    ]
+
+
+def confident_note(r: dict) -> str:
+    """How many samples were confident, per day."""
+    t = r["table"].sort_values("day")
+    per = ", ".join(f"{d} {100 * c / n:.1f} %" for d, c, n in
+                    zip(t["day"], t["n_confident"], t["n_samples"]))
+    total = 100 * t["n_confident"].sum() / t["n_samples"].sum()
+    return (f"Confident samples (phi1_sd and phi2_sd ≤ 0.25 rad, no excluding flag): "
+            f"{total:.1f} % of all ({per}).")
 
 
 def night_note(r: dict) -> str:
@@ -568,6 +736,11 @@ def parse_args(argv):
     p.add_argument("--seed", type=int, default=0, help="seed of the first day's motion (day k: + k)")
     p.add_argument("--workers", type=int, default=2, help="the batch's worker processes (default 2)")
     p.add_argument("--chunk-hours", type=float, help="the batch's chunks (default 1; --quick 1/60)")
+    p.add_argument("--method", default=METHOD, help=f"the batch's method (default {METHOD}; "
+                   f"'{RECOMMENDED}': the batch's own choice for the mode, "
+                   "limbkin.recommend)")
+    p.add_argument("--mode", default=MODE, help=f"the batch's mode: offline, lagged or online "
+                   f"(default {MODE})")
     p.add_argument("--workdir", help="an empty or new folder outside the repository for the "
                    "day files and the outputs, kept (default: a temporary folder, removed)")
     p.add_argument("--markdown", metavar="FILE", help="also write the results page")
@@ -582,6 +755,13 @@ def parse_args(argv):
                        f"from {WAKE_HOUR:02d}:00 UTC ends by midnight), got {a.hours:g}")
     if a.hours * 3600 * RATE < 50:
         raise BadInput(f"--hours: a day needs at least one second of samples, got {a.hours:g} h")
+    from limbkin.registry import KINDS, names
+
+    if a.mode not in KINDS:
+        raise BadInput(f"--mode: expected one of {', '.join(KINDS)}, got {a.mode!r}")
+    if a.method != RECOMMENDED and a.method not in names():
+        raise BadInput(f"--method: expected '{RECOMMENDED}' or one of {', '.join(names())}, "
+                       f"got {a.method!r}")
     if a.workers < 1:
         raise BadInput(f"--workers: expected at least 1, got {a.workers}")
     if not a.chunk_hours > 0:
@@ -617,7 +797,8 @@ def main(argv=None) -> int:
         work = Path(a.workdir) if a.workdir else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         try:
-            r = run(work, a.days, a.hours, a.first, a.seed, a.workers, a.chunk_hours)
+            r = run(work, a.days, a.hours, a.first, a.seed, a.workers, a.chunk_hours,
+                    a.method, a.mode)
         except CheckFailed as e:
             print(f"wearer_week: {e}", file=sys.stderr)
             return 1

@@ -74,11 +74,41 @@ def test_the_count_check_fails_on_a_missing_part(quick, tmp_path):
         ww.check_counts(week, ww.count_output(work / "out"), table.iloc[:-1])
 
 
+def test_the_truth_is_scored_at_the_samples_the_summary_used(quick):
+    work, page = quick
+    table = pd.read_parquet(work / "summary.parquet").set_index("day")
+    week = ww.Week([], DAYS, {d: PER_DAY for d in DAYS}, np.empty(0), {})
+    truth = ww.truth_on_confident(work / "out", week, dt.date(2024, 3, 4), 0, 2 / 60)
+    # the same samples are confident in the truth's row as in the estimate's, and fewer
+    # than all of them (the quick days' first seconds are not)
+    for d in DAYS:
+        assert truth[d]["n_confident"] == table.loc[d, "n_confident"] < PER_DAY
+    # the true angles, not the estimate's: the medians differ on some day
+    assert any(abs(truth[d]["shoulder_p50_deg"] - table.loc[d, "shoulder_p50_deg"]) > 0.01
+               for d in DAYS)
+    assert "## The summaries against the truth" in page.read_text()
+
+
+def test_against_truth_counts_the_metric_days_within_1_and_2_sd():
+    table = pd.DataFrame({"day": ["a", "b", "c", "d"], "m": [1.0, 2.5, 0.0, 7.0],
+                          "m_sd": [1.0, 1.0, 2.0, 1.0], "other": [0.0] * 4})
+    truth = {"a": {"m": 0.5}, "b": {"m": 1.0}, "c": {"m": 5.0}, "d": {"m": np.nan}}
+    week = ww.Week([], ["a", "b", "c", "d"], {}, np.empty(0), {})
+    (row,) = ww.against_truth(table, week, truth)     # "other" has no sd: not scored
+    # differences 0.5, 1.5, -5 (d has no truth): within 1 sd once, within 2 sd twice
+    assert (row.metric, row.days) == ("m", 3)
+    assert row.within1 == pytest.approx(1 / 3) and row.within2 == pytest.approx(2 / 3)
+    assert row.bias == pytest.approx((0.5 + 1.5 - 5.0) / 3)
+    assert ww.against_lines([row])[-1].startswith("| **all 1 metrics** | 3 metric-days")
+
+
 @pytest.mark.parametrize("args, message", [
     (["--days", "0"], "--days: expected at least 1"),
     (["--hours", "20"], "--hours: expected more than 0 and at most 17"),
     (["--first-day", "March"], "--first-day: expected YYYY-MM-DD"),
     (["--workdir", str(ww.ROOT / "week")], "inside the repository"),
+    (["--mode", "later"], "--mode: expected one of online, lagged, offline, got 'later'"),
+    (["--method", "kalman"], "--method: expected 'recommended' or one of"),
 ])
 def test_bad_options_are_one_line_and_exit_2(args, message, capsys):
     assert ww.main(args) == 2
