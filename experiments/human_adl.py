@@ -72,15 +72,12 @@ def write(fold, cases, parts) -> None:
     rg.HUMAN_ADL_PATH.write_text(
         "# The built-in human-adl regimes (limbkin.model.regimes.BUILTIN); do not edit by hand.\n"
         + "".join(f"# {h}\n" for h in head) + parts.regimes.as_toml() + "\n")
-    old = sd_factors.TABLE_PATH.read_text().splitlines()
-    keep = [ln[2:] if ln.startswith("# ") else "" for ln in old if ln.startswith("#")]
-    tab = {tr: dict(ms) for tr, ms in sd_factors.table().items()}
-    for tr in TRANSITIONS:     # the methods fitted now replace theirs; the others' are kept
-        tab.setdefault(tr, {}).update({s.partition("+")[0]: f for s, f in parts.sd_factors.items()
-                                       if s.partition("+")[2] == tr})
     only = sorted({sp.partition("+")[0] for sp in parts.sd_factors})
-    sd_factors.TABLE_PATH.write_text(sd_factors.format_table(
-        tab, table_header(keep, head, None if set(only) == set(SD_METHODS) else only)))
+    changes = {tr: {s.partition("+")[0]: f for s, f in parts.sd_factors.items()
+                    if s.partition("+")[2] == tr} for tr in TRANSITIONS}
+    # the methods fitted now replace theirs; the others' are kept
+    sd_factors.update(changes, lambda keep: table_header(
+        keep, head, None if set(only) == set(SD_METHODS) else only))
 
 
 def table_header(keep: list, head: list, only) -> list:

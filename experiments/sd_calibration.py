@@ -142,12 +142,8 @@ def main(argv=None) -> int:
         if meth in stored:
             print("# stored:  [" + ", ".join(f"{v:.7g}" for v in stored[meth]) + "]")
     if a.write:
-        table = {k: dict(v) for k, v in sd_factors.table().items()}
-        table.setdefault(a.regimes, {}).update(fitted)
-        earlier = [ln[2:] if ln.startswith("# ") else "" for ln in
-                   sd_factors.TABLE_PATH.read_text().splitlines() if ln.startswith("#")]
-        sd_factors.TABLE_PATH.write_text(sd_factors.format_table(
-            table, provenance(a.regimes, methods, earlier)))
+        sd_factors.update({a.regimes: fitted},
+                          lambda earlier: provenance(a.regimes, methods, earlier))
         print(f"wrote {sd_factors.TABLE_PATH}")
     return 0
 

@@ -27,14 +27,71 @@ from ..errors import InputError
 TABLE_PATH = Path(__file__).with_name("sd_factors.toml")
 
 
-@lru_cache(maxsize=None)
-def table(path: str | Path = TABLE_PATH) -> dict[str, dict[str, tuple[float, ...]]]:
-    """{transition: {method: (6 factors)}} read from ``path``."""
+def read(path: str | Path = TABLE_PATH) -> dict[str, dict[str, tuple[float, ...]]]:
+    """{transition: {method: (6 factors)}} read from ``path`` now (uncached)."""
     doc = tomllib.loads(Path(path).read_text())
     out = {}
     for transition, methods in doc.items():
         out[transition] = {m: check_factors(f, f"{path}: [{transition}] {m}") for m, f in methods.items()}
     return out
+
+
+@lru_cache(maxsize=None)
+def table(path: str | Path = TABLE_PATH) -> dict[str, dict[str, tuple[float, ...]]]:
+    """{transition: {method: (6 factors)}} read from ``path`` once per process (the
+    estimators' lookup); writers use :func:`update`, which reads the file afresh."""
+    return read(path)
+
+
+def header_lines(text: str) -> list[str]:
+    """The comment lines of a table's text, without their ``# `` (an empty ``#`` as "")."""
+    return [ln[2:] if ln.startswith("# ") else "" for ln in text.splitlines() if ln.startswith("#")]
+
+
+def update(changes: dict, header, path: str | Path = TABLE_PATH) -> dict:
+    """Write ``changes`` ({transition: {method: factors}}) into the table at ``path``.
+
+    The file is read when the write happens, under an exclusive lock of its folder, so a
+    fit that ran for minutes merges into the table as it is *now*: the rows another fit
+    wrote meanwhile are kept, not overwritten with the copy read at the fit's start.  The
+    new text replaces the file atomically (a temporary file renamed over it), and this
+    process's cached :func:`table` is dropped.
+
+    Parameters
+    ----------
+    changes : the fitted factors; other transitions and methods are kept as they are.
+    header : a function from the file's current header lines (:func:`header_lines`) to
+        the new ones (the fit's provenance merged in).
+    path : the table (default limbkin's own).
+
+    Returns
+    -------
+    The table as written.
+    """
+    import fcntl
+    import os
+    import tempfile
+
+    path = Path(path)
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        text = path.read_text()
+        merged = {k: dict(v) for k, v in read(path).items()}
+        for transition, methods in changes.items():
+            if not methods:
+                continue
+            merged.setdefault(transition, {}).update(
+                {m: check_factors(f, f"{transition} {m}") for m, f in methods.items()})
+        out = format_table(merged, header(header_lines(text)))
+        with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.",
+                                         delete=False) as f:
+            f.write(out)
+        os.replace(f.name, path)
+    finally:
+        os.close(fd)         # releases the lock
+    table.cache_clear()
+    return merged
 
 
 def check_factors(factors, where: str) -> tuple[float, ...]:
