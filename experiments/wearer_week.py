@@ -188,37 +188,101 @@ def simulate_day(model, seed: int, k: int, n: int, start: float):
     return t, np.concatenate([p[1] for p in parts])[:n], np.concatenate([p[2] for p in parts])[:n]
 
 
-def truth_on_confident(out: Path, week: Week, first: dt.date, seed: int, hours: float) -> dict:
+#: the groups of samples whose bands are scored one by one: (name, what it holds)
+SAMPLE_GROUPS = (("all", "every sample"), ("confident", "the summaries' samples"),
+                 ("still", "true arm still"), ("moving", "true arm moving"),
+                 ("confident, still", "confident and still"),
+                 ("confident, moving", "confident and moving"))
+#: a sample's true arm is still when both true angular velocities are below this (rad/s)
+STILL_RAD_S = 0.05
+
+
+@dataclass
+class SampleScores:
+    """The estimate's angles against the truth sample by sample, per group of
+    :data:`SAMPLE_GROUPS`: counts, summed |errors| of phi1, phi2 and of the forearm's
+    inclination phi1 + phi2, summed sds, and counts within 1 and 2 sd (phi1, phi2)."""
+
+    n: dict = field(default_factory=dict)
+    sums: dict = field(default_factory=dict)
+
+    def add(self, name: str, mask, e1, e2, s1, s2) -> None:
+        z1, z2 = np.abs(e1[mask]) / s1[mask], np.abs(e2[mask]) / s2[mask]
+        got = np.array([np.abs(e1[mask]).sum(), np.abs(e2[mask]).sum(),
+                        np.abs(e1[mask] + e2[mask]).sum(), s1[mask].sum(), s2[mask].sum(),
+                        (z1 <= 1).sum(), (z2 <= 1).sum(), (z1 <= 2).sum(), (z2 <= 2).sum()], float)
+        self.n[name] = self.n.get(name, 0) + int(mask.sum())
+        self.sums[name] = self.sums.get(name, np.zeros(9)) + got
+
+    def row(self, name: str) -> dict:
+        """The group's share of all samples, mean |e| phi1 / phi2 / forearm (rad), mean sd
+        phi1 / phi2 (rad) and the fractions within 1 and 2 sd."""
+        n = self.n.get(name, 0)
+        m = self.sums.get(name, np.zeros(9)) / max(n, 1)
+        return {"share": n / max(self.n.get("all", 0), 1), "n": n, "e1": m[0], "e2": m[1],
+                "forearm": m[2], "sd1": m[3], "sd2": m[4], "in1": (m[5], m[6]), "in2": (m[7], m[8])}
+
+
+def truth_on_confident(out: Path, week: Week, first: dt.date, seed: int,
+                       hours: float) -> tuple[dict, SampleScores]:
     """Each day's metrics on the true motion at the samples the estimate's summary used:
     the true angles and rates with the estimate's phi sds and flags, so that the same
-    samples are confident (no draws).  {day: row}.  The day is simulated again (the same
+    samples are confident (no draws); {day: row}.  Also the estimate's angles against the
+    truth sample by sample (:class:`SampleScores`).  The day is simulated again (the same
     arrays) and read back from the batch output one day at a time."""
     import pyarrow.parquet as pq
 
     from limbkin.fleet import parse_start, utc_ns
     from limbkin.model import LimbModel
     from limbkin.summary import SummarySettings
-    from limbkin.summary.daily import summarize_day
+    from limbkin.summary.daily import excluding_bits, summarize_day
+    from limbkin.summary.metrics import confident
 
     model = LimbModel.load(LAYOUT)
     start = parse_start(start_iso(first))
     n = int(round(hours * 3600 * RATE))
     settings = SummarySettings(draws=0)
-    rows = {}
+    rows, scores = {}, SampleScores()
     for k, day in enumerate(week.days):
         t, _, X = simulate_day(model, seed, k, n, start)
         parts = sorted((out / f"wearer={WEARER}" / f"day={day}").glob("part-*.parquet"))
-        tab = [pq.read_table(f, columns=["time", "phi1_sd", "phi2_sd", "flags"]) for f in parts]
+        tab = [pq.read_table(f, columns=["time", "phi1", "phi2", "phi1_sd", "phi2_sd", "flags"])
+               for f in parts]
         got = {c: np.concatenate([x.column(c).to_numpy() for x in tab]) for c in tab[0].column_names}
         order = np.argsort(got["time"], kind="stable")
         if len(order) != n or not np.allclose(got["time"][order], t, rtol=0, atol=1e-6):
             raise CheckFailed(f"{day}: the batch output's time stamps are not the day's")
+        got = {c: v[order] for c, v in got.items()}
+        flags = got["flags"].astype(np.int64)
         cols = {"time": t, "utc": utc_ns(t, 0.0), "phi1": X[:, 0], "omega1": X[:, 1],
-                "phi2": X[:, 3], "omega2": X[:, 4], "phi1_sd": got["phi1_sd"][order],
-                "phi2_sd": got["phi2_sd"][order], "omega1_sd": np.zeros(n),
-                "omega2_sd": np.zeros(n), "flags": got["flags"][order].astype(np.int64)}
+                "phi2": X[:, 3], "omega2": X[:, 4], "phi1_sd": got["phi1_sd"],
+                "phi2_sd": got["phi2_sd"], "omega1_sd": np.zeros(n),
+                "omega2_sd": np.zeros(n), "flags": flags}
         rows[day], _ = summarize_day(cols, settings, np.random.default_rng(0))
-    return rows
+        e1, e2 = got["phi1"] - X[:, 0], got["phi2"] - X[:, 3]
+        ok = np.isfinite(e1) & np.isfinite(e2)
+        conf = confident(got["phi1_sd"], got["phi2_sd"], flags, ok, settings.sd_threshold,
+                         excluding_bits(settings))
+        still = (np.abs(X[:, 1]) < STILL_RAD_S) & (np.abs(X[:, 4]) < STILL_RAD_S)
+        masks = {"all": ok, "confident": conf, "still": ok & still, "moving": ok & ~still,
+                 "confident, still": conf & still, "confident, moving": conf & ~still}
+        for name, _ in SAMPLE_GROUPS:
+            scores.add(name, masks[name], e1, e2, got["phi1_sd"], got["phi2_sd"])
+    return rows, scores
+
+
+def sample_lines(scores: SampleScores) -> list[str]:
+    """The sample-by-sample scores as Markdown table lines."""
+    lines = ["| samples | share | mean \\|error\\| φ1 / φ2 (rad) | mean sd φ1 / φ2 (rad) | "
+             "within 1 sd φ1 / φ2 | within 2 sd φ1 / φ2 | mean \\|error\\| of φ1 + φ2 (rad) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, what in SAMPLE_GROUPS:
+        r = scores.row(name)
+        lines.append(f"| {name} ({what}) | {100 * r['share']:.1f} % | {r['e1']:.3f} / {r['e2']:.3f} | "
+                     f"{r['sd1']:.3f} / {r['sd2']:.3f} | {100 * r['in1'][0]:.0f} / "
+                     f"{100 * r['in1'][1]:.0f} % | {100 * r['in2'][0]:.0f} / {100 * r['in2'][1]:.0f} % | "
+                     f"{r['forearm']:.4f} |")
+    return lines
 
 
 def start_iso(first: dt.date) -> str:
@@ -424,6 +488,7 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
     stages.append(run_stage("report", ["report", out, "-o", report], log))
     table = pd.read_parquet(summary)
     checks = check_counts(week, count_output(out), table)
+    truth, scores = truth_on_confident(out, week, first, seed, hours)
     n = sum(week.rows.values())
     pq_bytes = parquet_bytes(out)
     return {"week": week, "stages": stages, "table": table, "checks": checks, "samples": n,
@@ -434,7 +499,7 @@ def run(workdir: Path, days: int, hours: float, first: dt.date, seed: int, worke
             "workers": workers, "chunk_hours": chunk_hours, "first": first, "seed": seed,
             "batch_args": batch_args, "method": batch_method(out), "mode": mode,
             "asked": method,
-            "against": against_truth(table, week, truth_on_confident(out, week, first, seed, hours))}
+            "against": against_truth(table, week, truth), "samples_scored": scores}
 
 
 def batch_method(out: Path) -> str:
@@ -526,6 +591,12 @@ def figure_lines(r: dict) -> list[str]:
     lines.append(f"against the truth: {n} metric-days, within 1 sd "
                  f"{100 * sum(a.within1 * a.days for a in rows) / max(n, 1):.0f} %, within 2 sd "
                  f"{100 * sum(a.within2 * a.days for a in rows) / max(n, 1):.0f} %")
+    for name, _ in SAMPLE_GROUPS:
+        x = r["samples_scored"].row(name)
+        lines.append(f"samples, {name}: {100 * x['share']:.1f} %, |error| phi1 {x['e1']:.3f} phi2 "
+                     f"{x['e2']:.3f} phi1+phi2 {x['forearm']:.4f} rad, sd {x['sd1']:.3f} / "
+                     f"{x['sd2']:.3f}, within 1 sd {x['in1'][0]:.2f} / {x['in1'][1]:.2f}, within 2 sd "
+                     f"{x['in2'][0]:.2f} / {x['in2'][1]:.2f}")
     return lines + r["checks"]
 
 
@@ -668,6 +739,15 @@ def against_section(r: dict) -> list[str]:
         *against_lines(r["against"]),
         "",
         confident_note(r),
+        "",
+        "## The estimate sample by sample",
+        "",
+        "The estimate's φ1 and φ2 against the truth at every sample of the days, by group "
+        f"(still: both true angular velocities below {STILL_RAD_S:g} rad/s; confident: as the "
+        "summaries choose them). The last column is the forearm's inclination, φ1 + φ2, "
+        "which the forearm's accelerometers see directly:",
+        "",
+        *sample_lines(r["samples_scored"]),
     ]
 
 

@@ -78,7 +78,7 @@ def test_the_truth_is_scored_at_the_samples_the_summary_used(quick):
     work, page = quick
     table = pd.read_parquet(work / "summary.parquet").set_index("day")
     week = ww.Week([], DAYS, {d: PER_DAY for d in DAYS}, np.empty(0), {})
-    truth = ww.truth_on_confident(work / "out", week, dt.date(2024, 3, 4), 0, 2 / 60)
+    truth, scores = ww.truth_on_confident(work / "out", week, dt.date(2024, 3, 4), 0, 2 / 60)
     # the same samples are confident in the truth's row as in the estimate's, and fewer
     # than all of them (the quick days' first seconds are not)
     for d in DAYS:
@@ -87,6 +87,15 @@ def test_the_truth_is_scored_at_the_samples_the_summary_used(quick):
     assert any(abs(truth[d]["shoulder_p50_deg"] - table.loc[d, "shoulder_p50_deg"]) > 0.01
                for d in DAYS)
     assert "## The summaries against the truth" in page.read_text()
+    # sample by sample: the groups partition the samples as they should
+    n = {name: scores.row(name)["n"] for name, _ in ww.SAMPLE_GROUPS}
+    assert n["all"] == 7 * PER_DAY == n["still"] + n["moving"]
+    assert n["confident"] == sum(truth[d]["n_confident"] for d in DAYS)
+    assert n["confident"] == n["confident, still"] + n["confident, moving"]
+    # the forearm's inclination is what the forearm's accelerometers see: better known than
+    # either angle (the angles' errors cancel in the sum), even by the quick run's c-ekf
+    r = scores.row("all")
+    assert r["forearm"] < 0.5 * min(r["e1"], r["e2"])
 
 
 def test_against_truth_counts_the_metric_days_within_1_and_2_sd():

@@ -151,6 +151,16 @@ def _seed(s: SummarySettings, wearer: str, day: _dt.date) -> np.random.SeedSeque
     return np.random.SeedSequence([s.seed, zlib.crc32(wearer.encode()), day.toordinal()])
 
 
+def excluding_bits(s: SummarySettings) -> int:
+    """The flag bits that keep a sample out of the summaries: every flag of
+    :data:`FLAG_BITS` but ``s.benign_flags``."""
+    bad = 0
+    for name, bit in FLAG_BITS.items():
+        if name not in s.benign_flags:
+            bad |= bit
+    return bad
+
+
 def summarize_day(cols: dict, s: SummarySettings, rng: np.random.Generator):
     """The metrics of one wearer-day (``cols``: :data:`USED` arrays, time-ordered).
 
@@ -165,10 +175,7 @@ def summarize_day(cols: dict, s: SummarySettings, rng: np.random.Generator):
         row[f"n_flagged_{name}"] = int(np.count_nonzero(cols["flags"] & bit))
     steps = np.diff(t)
     dt = float(np.median(steps)) if n > 1 else np.nan
-    bad = 0
-    for name, bit in FLAG_BITS.items():
-        if name not in s.benign_flags:
-            bad |= bit
+    bad = excluding_bits(s)
     finite = np.ones(n, bool)
     for c in ("phi1", "phi2", "omega1", "omega2"):
         finite &= np.isfinite(cols[c])
