@@ -49,15 +49,25 @@ def recordings(folder, seeds, duration):
     return out
 
 
+def test_the_batch_line_counts_in_words():
+    from limbkin.cli.common import count
+
+    assert [count(1, "part"), count(0, "chunk"), count(17640000, "sample")] == [
+        "1 part", "0 chunks", "17,640,000 samples"]
+
+
 def wrap(d):
     return np.abs((d + np.pi) % (2 * np.pi) - np.pi)
 
 
-def test_unchunked_batch_equals_estimate(tmp_path):
+def test_unchunked_batch_equals_estimate(tmp_path, capsys):
     (a, _), (b, _) = recordings(tmp_path, (1, 2), 20)
     out = tmp_path / "out"
     assert main(["batch", str(a), str(b), "--method", "c-erpf", "--particles", "100", "--seed", "5",
                  "--workers", "2", "-o", str(out)]) == 0
+    assert capsys.readouterr().out.startswith(
+        f"wrote 2 parts (2,000 samples) of 2 recordings to {out} (c-erpf + layout; 2 chunks "
+        "estimated, 0 already complete; 2 workers, ")
     alone = tmp_path / "alone.csv"
     assert main(["estimate", str(b), "--method", "c-erpf", "--particles", "100", "--seed", "6",
                  "-o", str(alone)]) == 0

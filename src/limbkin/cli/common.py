@@ -42,6 +42,12 @@ def fmt(description):
                 formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
+def count(n: int, noun: str) -> str:
+    """``n`` with thousands separators and ``noun`` in the plural unless n is 1
+    (``count(1, "part")`` is "1 part", ``count(2000, "sample")`` "2,000 samples")."""
+    return f"{n:,} {noun}" + ("" if n == 1 else "s")
+
+
 def whole_number(least: int, what: str):
     """An argparse type: a whole number of at least ``least`` (``what`` names the range)."""
     def parse(s):

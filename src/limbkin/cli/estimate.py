@@ -4,8 +4,8 @@ from __future__ import annotations
 import sys
 
 from .. import registry
-from .common import (estimator_args, estimator_options, fmt, nonnegative_float, positive_float,
-                     positive_int, window)
+from .common import (count, estimator_args, estimator_options, fmt, nonnegative_float,
+                     positive_float, positive_int, window)
 from .common import progress as _progress
 
 
@@ -136,9 +136,10 @@ def cmd_batch(a):
                   overlap_s=a.chunk_overlap, start=a.start, wearer=a.wearer,
                   scheduler=a.scheduler, workers=a.workers, progress=sys.stderr.isatty(),
                   **estimator_options(a))
-    print(f"wrote {r.parts} parts ({r.samples} samples) of {len(a.recordings)} recordings to "
-          f"{a.outdir} ({r.method} + {r.transition}; {r.computed} chunks estimated, {r.skipped} "
-          f"already complete; {r.workers} workers, {r.wall_s:.1f} s)")
+    print(f"wrote {count(r.parts, 'part')} ({count(r.samples, 'sample')}) of "
+          f"{count(len(a.recordings), 'recording')} to {a.outdir} ({r.method} + {r.transition}; "
+          f"{count(r.computed, 'chunk')} estimated, {r.skipped:,} already complete; "
+          f"{count(r.workers, 'worker')}, {r.wall_s:.1f} s)")
 
 def cmd_methods(a):
     from ..api import MODES, recommend
