@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from experiments.common import git_commit  # noqa: E402
+from experiments.common import STARTED_AT  # noqa: E402
 from limbkin.batch import process_pool  # noqa: E402
 from limbkin.calibration import sd_factors  # noqa: E402
 from limbkin.evaluation import protocol as P  # noqa: E402
@@ -57,7 +57,7 @@ def fit(methods=SD_METHODS, workers: int = 2, data=None):
 def header(fold, cases, errors) -> list[str]:
     subjects = sorted({c.subject for c in cases if c.subject})
     fams = sorted({c.family for c in cases if not c.subject})
-    return [f"commit: {git_commit()}; by experiments/human_adl.py",
+    return [f"commit: {STARTED_AT}; by experiments/human_adl.py",
             f"the generalisation protocol's fold {fold.name!r}: {len(cases)} training recordings of "
             f"{cases[0].duration:g} s at {P.RATE:g} Hz, seeds {cases[0].seed}-{cases[-1].seed}:",
             f"  {', '.join(fams)} (2 each) and one per UE-ADL subject ({subjects[0]}-{subjects[-1]});",

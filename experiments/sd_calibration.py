@@ -56,7 +56,7 @@ import sys
 
 if __package__ in (None, ""):   # run as a script: the repository root on the path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments.common import git_commit  # noqa: E402
+from experiments.common import STARTED_AT  # noqa: E402
 from limbkin.calibration import calibrate_sd
 from limbkin.model import LimbModel, with_regimes
 from limbkin.calibration import sd_factors
@@ -102,7 +102,7 @@ def fit_human_sd_scale(regimes: Regimes, seeds=None, motions=MOTION_KINDS,
 def provenance(regimes: str, methods, earlier=()) -> list[str]:
     """The header lines of the table: what wrote it, at which commit, on which runs, after
     the ``earlier`` lines of the table's header (what fitted the factors kept from before)."""
-    commit = git_commit()
+    commit = STARTED_AT
     title = ["Fitted sd factors per transition and method (limbkin.calibration.sd_factors).",
              "Written by experiments/sd_calibration.py; do not edit by hand."]
     kept = [h for h in earlier if h not in title]
